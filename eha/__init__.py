@@ -1,0 +1,23 @@
+"""EHA closed-loop simulation under sliding mode control: plant, references, controllers,
+a compiled stiff integrator and the metrics of the seed paper."""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .controllers import CONTROLLERS, CSMC, GAIN_NAMES, MSMC, SlidingModeController, make_controller
+from .metrics import METRIC_NAMES, compute_metrics
+from .plant import PlantParams
+from .reference import REFERENCES, FilteredStep, ShapedSquareWave, Sine, evaluate_reference
+from .scenario import Scenario, SolverSettings
+from .simulator import BatchResult, Trajectory, simulate, sse, sse_batch
+
+try:
+    __version__ = version("eha-smc-tuning")
+except PackageNotFoundError:  # running from a source tree that was not installed
+    __version__ = "0+unknown"
+
+__all__ = [
+    "CONTROLLERS", "CSMC", "GAIN_NAMES", "MSMC", "METRIC_NAMES", "REFERENCES", "BatchResult",
+    "FilteredStep", "PlantParams", "Scenario", "ShapedSquareWave", "Sine", "SlidingModeController",
+    "SolverSettings", "Trajectory", "compute_metrics", "evaluate_reference", "make_controller",
+    "simulate", "sse", "sse_batch",
+]

@@ -1,0 +1,162 @@
+"""Sliding mode controllers: the paper's modified SMC (eq. 6, 11, 13) and a conventional SMC.
+
+Both impose the constant-plus-proportional reaching law with a boundary layer, eq. (11),
+S' = -Q sat(S/phi) - K S, on their own sliding variable S, through the plant model of
+eq. (1)-(3). The tuned gains are always (c1, c2, Q, K).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+from numba import njit
+
+MSMC_CODE, CSMC_CODE = 0, 1
+GAIN_NAMES: tuple[str, ...] = ("c1", "c2", "Q", "K")
+
+
+def _frozen(bounds: Mapping[str, tuple[float, float]]) -> Mapping[str, tuple[float, float]]:
+    return MappingProxyType({k: (float(v[0]), float(v[1])) for k, v in bounds.items()})
+
+
+@dataclass(frozen=True)
+class SlidingModeController:
+    """Common settings of both controllers.
+
+    Attributes
+    ----------
+    bounds : mapping of gain name to (low, high)
+        Search box of the tuned gains c1, c2, Q, K.
+    disturbance_feedforward : bool
+        Whether the control law includes the load force F_L (as eq. (13) prints it) or is
+        designed on the model without the mismatched load.
+    phi : float
+        Boundary-layer thickness of sat(S/phi), in the units of S.
+    pressure_floor : float
+        Lower limit of Pa - x3 inside the control law's square root, N/cm^2, so that the
+        input gain g stays finite when the load pressure reaches the supply pressure.
+    """
+
+    bounds: Mapping[str, tuple[float, float]]
+    disturbance_feedforward: bool
+    phi: float = 1.0
+    pressure_floor: float = 1e-6
+    name: str = field(default="", init=False)
+    code: int = field(default=-1, init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "bounds", _frozen(self.bounds))
+        if tuple(self.bounds) != GAIN_NAMES:
+            raise ValueError(
+                f"controller.bounds must have exactly the keys {list(GAIN_NAMES)} in that order, "
+                f"got {list(self.bounds)}"
+            )
+        for gain, (low, high) in self.bounds.items():
+            if not (math.isfinite(low) and math.isfinite(high)):
+                raise ValueError(f"controller.bounds.{gain} must be finite, got [{low}, {high}]")
+            if not low < high:
+                raise ValueError(
+                    f"controller.bounds.{gain}: lower bound {low} must be below upper bound {high}"
+                )
+        if not (math.isfinite(self.phi) and self.phi > 0):
+            raise ValueError(f"controller.phi must be a finite number > 0, got {self.phi!r}")
+        if not (math.isfinite(self.pressure_floor) and self.pressure_floor > 0):
+            raise ValueError(
+                f"controller.pressure_floor must be a finite number > 0, got {self.pressure_floor!r}"
+            )
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return GAIN_NAMES
+
+    def bounds_array(self) -> np.ndarray:
+        """Search bounds as a (4, 2) array of [low, high] in gain order."""
+        return np.array([self.bounds[g] for g in GAIN_NAMES], dtype=np.float64)
+
+    def packed(self) -> np.ndarray:
+        """Settings in the order the compiled control law unpacks them."""
+        return np.array([self.code, float(self.disturbance_feedforward), self.phi, self.pressure_floor])
+
+
+@dataclass(frozen=True)
+class MSMC(SlidingModeController):
+    """Modified SMC of the seed paper, S = x2 + x3 + c1 e1 + c2 int(e1), eq. (6)."""
+
+    bounds: Mapping[str, tuple[float, float]] = field(
+        default_factory=lambda: {"c1": (0.0, 1e3), "c2": (0.0, 1e4), "Q": (0.0, 1e5), "K": (0.0, 1e3)}
+    )
+    disturbance_feedforward: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", "msmc")
+        object.__setattr__(self, "code", MSMC_CODE)
+        super().__post_init__()
+
+
+@dataclass(frozen=True)
+class CSMC(SlidingModeController):
+    """Conventional SMC benchmark: S = e3 + c2 e2 + c1 e1 on the model's tracking errors."""
+
+    bounds: Mapping[str, tuple[float, float]] = field(
+        default_factory=lambda: {"c1": (0.0, 1e5), "c2": (0.0, 1e3), "Q": (0.0, 1e6), "K": (0.0, 1e3)}
+    )
+    disturbance_feedforward: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", "csmc")
+        object.__setattr__(self, "code", CSMC_CODE)
+        super().__post_init__()
+
+
+CONTROLLERS: dict[str, type[SlidingModeController]] = {"msmc": MSMC, "csmc": CSMC}
+
+
+def make_controller(controller: str | SlidingModeController) -> SlidingModeController:
+    """A controller object from a name ("msmc", "csmc") or the object itself."""
+    if isinstance(controller, SlidingModeController):
+        return controller
+    if isinstance(controller, str) and controller.lower() in CONTROLLERS:
+        return CONTROLLERS[controller.lower()]()
+    raise ValueError(f"controller must be one of {sorted(CONTROLLERS)} or a controller object, got {controller!r}")
+
+
+@njit(cache=True, inline="always")
+def _sat(v):
+    return min(1.0, max(-1.0, v))
+
+
+@njit(cache=True, inline="always")
+def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p):
+    """Valve demand u (V, before saturation) and sliding variable S of either controller.
+
+    ``z`` is the integral of e1 = x1 - r (cm s), ``r1..r3`` the reference derivatives, ``load``
+    the true load force (N), used only when the controller feeds it forward.
+    """
+    m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    c1, c2, Q, K = gains[0], gains[1], gains[2], gains[3]
+    code, phi, floor = int(ctrl[0]), ctrl[2], ctrl[3]
+    f_ff = load if ctrl[1] != 0.0 else 0.0
+    g = (c / kc) * kv * math.sqrt(max(Pa - x3, floor) / 2.0)  # input gain of eq. (3)
+    e1 = x1 - r
+    if code == MSMC_CODE:
+        S = x2 + x3 + c1 * e1 + c2 * z  # (6)
+        u = (  # (13), with the reaching law (11)
+            -Q * _sat(S / phi) - K * S
+            + (k / m) * x1 + (f / m) * x2 - (s / m) * x3 + f_ff / m
+            + (s / kc) * x2 + (kl / kc) * x3
+            - c1 * x2 + c1 * r1 - c2 * x1 + c2 * r
+        ) / g
+    else:
+        a = (-k * x1 - f * x2 + s * x3 - f_ff) / m  # the model's acceleration, eq. (2)
+        e2 = x2 - r1
+        e3 = a - r2
+        S = e3 + c2 * e2 + c1 * e1
+        u = (
+            -Q * _sat(S / phi) - K * S - c2 * e3 - c1 * e2 + r3
+            + (k / m) * x2 + (f / m) * a + (s / m) * ((s / kc) * x2 + (kl / kc) * x3)
+        ) / ((s / m) * g)
+    return u, S

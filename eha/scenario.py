@@ -1,0 +1,100 @@
+"""A scenario: everything about a closed-loop run except the controller and its gains."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .plant import PlantParams
+from .reference import Reference, ShapedSquareWave
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """Tolerances of the Rosenbrock integrator, chosen by measurement (see the README).
+
+    Attributes
+    ----------
+    rtol : float
+        Relative local error tolerance.
+    atol : tuple of float
+        Absolute tolerance of x1 (cm), x2 (cm/s), x3 (N/cm^2), int(e1) (cm s).
+    h_max : float
+        Largest step, s.
+    max_steps : int
+        Step budget per run; a run that needs more is scored ``inf`` and flagged.
+    position_limit : float
+        |x1| above this, cm, is divergence.
+    """
+
+    rtol: float = 1e-5
+    atol: tuple[float, float, float, float] = (1e-7, 1e-6, 1e-3, 1e-9)
+    h_max: float = 0.05
+    max_steps: int = 200_000
+    position_limit: float = 1e3
+
+    def __post_init__(self) -> None:
+        if not (0 < self.rtol < 1):
+            raise ValueError(f"solver.rtol must be in (0, 1), got {self.rtol!r}")
+        if len(self.atol) != 4 or not all(a > 0 for a in self.atol):
+            raise ValueError(f"solver.atol must be 4 numbers > 0, got {self.atol!r}")
+        if not self.h_max > 0:
+            raise ValueError(f"solver.h_max must be > 0, got {self.h_max!r}")
+        if not (int(self.max_steps) == self.max_steps and self.max_steps >= 1):
+            raise ValueError(f"solver.max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if not self.position_limit > 0:
+            raise ValueError(f"solver.position_limit must be > 0, got {self.position_limit!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Plant, reference, load and run settings of a closed-loop experiment.
+
+    ``Scenario()`` is the paper's setting: Table I plant with a 10 V valve limit, the shaped
+    square wave (1 cm, 4 s, 20 rad/s), a constant 10500 N load from t = 0, 8 s sampled at 1 ms.
+
+    Attributes
+    ----------
+    plant : PlantParams
+    reference : ShapedSquareWave, FilteredStep or Sine
+    disturbance : float
+        Constant load force F_L, N.
+    duration : float
+        Run length T, s.
+    sample_time : float
+        Sampling period Ts of the SSE, s; T/Ts must be a whole number.
+    solver : SolverSettings
+    """
+
+    plant: PlantParams = field(default_factory=PlantParams)
+    reference: Reference = field(default_factory=ShapedSquareWave)
+    disturbance: float = 10500.0
+    duration: float = 8.0
+    sample_time: float = 1e-3
+    solver: SolverSettings = field(default_factory=SolverSettings)
+
+    def __post_init__(self) -> None:
+        if not math.isfinite(self.disturbance):
+            raise ValueError(f"disturbance must be a finite force in N, got {self.disturbance!r}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ValueError(f"duration must be a finite number of seconds > 0, got {self.duration!r}")
+        if not (math.isfinite(self.sample_time) and 0 < self.sample_time <= self.duration):
+            raise ValueError(
+                f"sample_time must be in (0, duration={self.duration}] s, got {self.sample_time!r}"
+            )
+        ratio = self.duration / self.sample_time
+        if abs(ratio - round(ratio)) > 1e-6 * ratio:
+            raise ValueError(
+                f"duration/sample_time must be a whole number of samples, got "
+                f"{self.duration}/{self.sample_time} = {ratio}"
+            )
+
+    @property
+    def n_samples(self) -> int:
+        """Number of SSE samples t_k = k Ts, k = 0 .. n_samples - 1."""
+        return int(round(self.duration / self.sample_time))
+
+    def sample_times(self) -> np.ndarray:
+        return np.arange(self.n_samples) * self.sample_time

@@ -1,0 +1,3 @@
+# @package _global_
+particles: 15
+iterations: 30

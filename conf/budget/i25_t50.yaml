@@ -1,0 +1,3 @@
+# @package _global_
+particles: 25
+iterations: 50

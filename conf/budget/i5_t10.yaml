@@ -1,0 +1,3 @@
+# @package _global_
+particles: 5
+iterations: 10

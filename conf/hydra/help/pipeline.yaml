@@ -1,0 +1,25 @@
+app_name: pipeline
+header: |
+  python -m pipeline run [-m] [KEY=VALUE ...]   tune the gains of a sliding mode controller
+  python -m pipeline evaluate 'gains=[c1,c2,Q,K]' [KEY=VALUE ...]   simulate one gain set
+  python -m pipeline tables DIR...  |  python -m pipeline figures DIR...
+footer: |
+  Keys (top level): disturbance (N), duration (s), sample_time (s), particles, iterations,
+  seed, gains (evaluate), name (sweep folder outputs/<name>), force (recompute finished jobs),
+  record_population.
+  Groups: controller=msmc|csmc, algo=pso|gsa|psogsa, plant=eha, reference=square|step|sine,
+  budget=i5_t10|i15_t30|i25_t50, experiment=table2|grid|disturbances.
+  Per group: controller.bounds.c1=[0,1000] (also c2, Q, K), controller.disturbance_feedforward,
+  controller.phi, algo.variant=paper|reference_code, algo.options.<name>=value, plant.u_max=null,
+  reference.amplitude / period / omega.
+  Sweeps: -m algo=pso,gsa,psogsa particles=5,15,25 seed=range(0,5); launcher:
+  hydra/launcher=joblib (default, 2 workers: hydra.launcher.n_jobs=2) or hydra/launcher=basic.
+template: |
+  ${hydra.help.header}
+
+  == Configuration groups ==
+  $APP_CONFIG_GROUPS
+  == Config ==
+  $CONFIG
+
+  ${hydra.help.footer}

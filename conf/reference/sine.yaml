@@ -1,0 +1,4 @@
+defaults: [base_reference]
+kind: sine
+amplitude: 1.0   # cm
+period: 4.0      # s

@@ -1,0 +1,6 @@
+# Shaped square wave: square wave (high first) through w^3/(s + w)^3.
+defaults: [base_reference]
+kind: square
+amplitude: 1.0   # cm
+period: 4.0      # s
+omega: 20.0      # rad/s

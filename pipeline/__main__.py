@@ -1,0 +1,122 @@
+"""Command line: ``python -m pipeline {run,evaluate,tables,figures} ...``.
+
+``run`` and ``evaluate`` take Hydra overrides; the whole sweep is composed and validated first,
+so a bad override stops everything before any job starts.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+import time
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from . import sweep
+from .config import register_schemas
+
+USAGE = """usage:
+  python -m pipeline run [-m] [KEY=VALUE ...]          tune controller gains (Hydra overrides)
+  python -m pipeline evaluate 'gains=[c1,c2,Q,K]' [KEY=VALUE ...]   simulate one gain set
+  python -m pipeline tables DIR... [--out outputs/tables]    Tables II/III from job results
+  python -m pipeline figures DIR... [--out outputs/figures]  Figures 2-4, convergence, heat maps
+  python -m pipeline run --help                         every config key and group
+"""
+
+log = logging.getLogger("pipeline")
+register_schemas()
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+def run_app(cfg: DictConfig) -> dict:
+    """Hydra entry point of one tuning job; the work is in :func:`pipeline.job.run_job`."""
+    from .job import run_job
+
+    result = run_job(cfg, HydraConfig.get().runtime.output_dir)
+    line = sweep.progress_line()
+    if line:
+        log.info(line)
+    return result
+
+
+@hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
+def evaluate_app(cfg: DictConfig) -> dict:
+    """Hydra entry point of ``evaluate``; prints the metrics JSON as the last stdout line."""
+    from .evaluate import evaluate, print_metrics
+
+    metrics = evaluate(cfg, HydraConfig.get().runtime.output_dir)
+    print_metrics(metrics)
+    return metrics
+
+
+def _split_out(args: list[str], default: str) -> tuple[list[str], str]:
+    if "--out" in args:
+        i = args.index("--out")
+        if i + 1 >= len(args):
+            raise SystemExit("error: --out needs a folder")
+        return args[:i] + args[i + 2:], args[i + 1]
+    return args, default
+
+
+def _launch(app, command: str, args: list[str]) -> int:
+    passthrough = any(a in ("--help", "-h", "--hydra-help", "--info", "--cfg", "-c", "--resolve",
+                            "--package", "-p", "--shell-completion", "-sc") for a in args)
+    if passthrough:
+        sys.argv = [f"python -m pipeline {command}", *args]
+        app()
+        return 0
+    try:
+        p = sweep.plan(command, args)
+    except sweep.PlanError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if p.multirun:
+        print(f"pipeline {command}: {len(p.jobs)} jobs in {p.root} "
+              f"({p.skipped} up to date, skipped; {len(p.jobs) - p.skipped} to run)", flush=True)
+        os.environ[sweep.PLAN_ENV] = str(sweep.write_plan(p))
+    started = time.perf_counter()
+    sys.argv = [f"python -m pipeline {command}", *args]
+    try:
+        app()
+    except SystemExit as exc:
+        if exc.code not in (0, None):
+            return int(exc.code) if isinstance(exc.code, int) else 1
+    if command == "evaluate":
+        return 0
+    summary, status = sweep.summarise(p, time.perf_counter() - started)
+    print(summary, file=sys.stderr if status else sys.stdout, flush=True)
+    return status
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Dispatch on the first word; returns the process exit status."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    if not args or args[0] in ("-h", "--help", "help"):
+        print(USAGE)
+        return 0 if args else 2
+    command, rest = args[0], args[1:]
+    if command == "run":
+        return _launch(run_app, command, rest)
+    if command == "evaluate":
+        return _launch(evaluate_app, command, rest)
+    if command == "tables":
+        from . import tables
+
+        dirs, out = _split_out(rest, "outputs/tables")
+        return tables.main([Path(d) for d in dirs], out)
+    if command == "figures":
+        from . import figures
+
+        dirs, out = _split_out(rest, "outputs/figures")
+        return figures.main([Path(d) for d in dirs], out)
+    print(f"error: unknown command {command!r}; valid commands: run, evaluate, tables, figures\n\n{USAGE}",
+          file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,127 @@
+"""One tuning job: optimise a controller's gains, then record and save the best run."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig
+
+import eha
+from eha.optim import minimize
+
+from .config import algo_options, build_controller, build_scenario, config_hash, job_config
+from .io import atomic_path, atomic_write_json
+from .recording import JobRecorder
+from .results import is_up_to_date, load_result
+
+log = logging.getLogger(__name__)
+
+
+class AllDiverged(RuntimeError):
+    """Every evaluated gain set diverged: there is no best run to report."""
+
+
+def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest: str) -> dict[str, Any]:
+    return {
+        "controller": controller.name,
+        "algo": cfg.algo.name,
+        "variant": cfg.algo.variant,
+        "particles": int(cfg.particles),
+        "iterations": int(cfg.iterations),
+        "disturbance": float(cfg.disturbance),
+        "seed": int(cfg.seed),
+        "bounds": {g: list(b) for g, b in controller.bounds.items()},
+        "gain_names": list(controller.gain_names),
+        "version": eha.__version__,
+        "config_hash": digest,
+        "config": job_config(cfg),
+        "scenario": {"duration": float(cfg.duration), "sample_time": float(cfg.sample_time),
+                     "reference": cfg.reference.kind},
+    }
+
+
+def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
+    """Tune, simulate the best gains and write result.json, trajectory.parquet, recording.rrd.
+
+    A job whose folder already holds a valid result of the same config hash is skipped
+    (unless ``force``). Any failure is recorded as ``status: failed`` with its reason instead
+    of propagating, so the rest of a sweep goes on.
+
+    Returns
+    -------
+    dict
+        The result as written, with ``skipped`` True when nothing was recomputed.
+    """
+    job_dir = Path(job_dir)
+    job_dir.mkdir(parents=True, exist_ok=True)
+    scenario = build_scenario(cfg)
+    controller = build_controller(cfg)
+    digest = config_hash(cfg)
+    if not cfg.force and is_up_to_date(job_dir, digest):
+        log.info("up to date, skipped: %s", job_dir)
+        result = load_result(job_dir / "result.json")
+        assert result is not None
+        return result | {"skipped": True}
+
+    result = _base_result(cfg, controller, digest)
+    started = time.perf_counter()
+    try:
+        result |= _tune(cfg, scenario, controller, job_dir)
+        result["status"], result["error"] = "ok", None
+    except (Exception, MemoryError) as exc:  # noqa: BLE001 - recorded, the sweep goes on
+        log.exception("job failed")
+        result |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
+                   "best_gains": None, "best_sse": None, "metrics": None,
+                   "history": result.get("history", []), "evaluations": 0, "diverged_evaluations": 0}
+    result["wall_time_s"] = time.perf_counter() - started
+    atomic_write_json(job_dir / "result.json", result)
+    log.info("%s: %s", result["status"], job_dir / "result.json")
+    return result | {"skipped": False}
+
+
+def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController,
+          job_dir: Path) -> dict[str, Any]:
+    algo, iterations = cfg.algo.name, int(cfg.iterations)
+    options = algo_options(cfg)
+    counts = {"diverged": 0}
+
+    def objective(gains: np.ndarray) -> np.ndarray:
+        batch = eha.sse_batch(scenario, controller, gains)
+        counts["diverged"] += int(batch.diverged.sum())
+        return batch.sse
+
+    with JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name,
+                     gain_names=controller.gain_names, bounds=controller.bounds_array()) as recorder:
+
+        def progress(state) -> None:
+            if cfg.record_population:
+                recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost)
+            log.info("%s %s iteration %d/%d: best SSE %.6g, diverged so far %d/%d",
+                     controller.name, algo, state.iteration, iterations, state.best_cost,
+                     counts["diverged"], state.nfev)
+
+        opt = minimize(objective, controller.bounds_array(), algo, particles=int(cfg.particles),
+                       iterations=iterations, rng=int(cfg.seed), variant=cfg.algo.variant,
+                       callback=progress, **options)
+        if not np.isfinite(opt.fun):
+            raise AllDiverged(f"all {opt.nfev} evaluations diverged; no stable gain set found")
+        traj = eha.simulate(scenario, controller, opt.x)
+        recorder.log_trajectory({name: getattr(traj, name) for name in ("t", "r", "x1", "e", "x2", "x3", "u", "S")})
+        with atomic_path(job_dir / "trajectory.parquet") as tmp:
+            traj.to_pandas().to_parquet(tmp, index=False)
+
+    metrics = eha.compute_metrics(traj, scenario.plant.u_max)
+    return {
+        "options": options,
+        "best_gains": dict(zip(controller.gain_names, map(float, opt.x))),
+        "best_sse": float(opt.fun),
+        "metrics": metrics,
+        "history": [float(v) for v in opt.history],
+        "evaluations": int(opt.nfev),
+        "diverged_evaluations": counts["diverged"],
+        "message": opt.message,
+    }

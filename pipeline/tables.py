@@ -1,0 +1,759 @@
+"""Collect tuning-job results and lay them out like the paper's Tables II and III.
+
+``collect_results`` turns a sweep folder tree (one ``result.json`` per job) into one tidy
+row per job; ``table2``/``table3`` summarise the good jobs over seeds next to the published
+values; ``write_tables`` writes CSV (exact values), Markdown and LaTeX (fixed 4-decimal
+formatting). All outputs are deterministic (sorted rows, no timestamps, fixed formats) and
+written atomically, so a rerun on the same results gives byte-identical files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.io import atomic_path, atomic_write_text
+
+__all__ = [
+    "CONTROLLERS",
+    "ALGOS",
+    "PAPER_BUDGETS",
+    "PAPER_DISTURBANCE",
+    "collect_results",
+    "paper_table2",
+    "paper_table3",
+    "table2",
+    "table3",
+    "disturbance_table",
+    "write_tables",
+    "main",
+]
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+
+CONTROLLERS = ("csmc", "msmc")
+ALGOS = ("pso", "gsa", "psogsa")
+GAINS = ("c1", "c2", "Q", "K")
+METRICS = (
+    "sse",
+    "ise",
+    "iae",
+    "itae",
+    "max_abs_error",
+    "chattering",
+    "control_energy",
+    "saturated_fraction",
+)
+#: (particles, iterations) budgets of the paper's Table II (Figures 2-4).
+PAPER_BUDGETS = ((5, 10), (15, 30), (25, 50))
+#: Load disturbance of the published tables [N].
+PAPER_DISTURBANCE = 10500.0
+PAPER_VARIANT = "paper"
+
+DISPLAY = {"csmc": "CSMC", "msmc": "MSMC", "pso": "PSO", "gsa": "GSA", "psogsa": "PSOGSA"}
+STATS2 = ("median", "iqr", "best", "n", "paper")
+SPREAD_NOTE = "IQR = Q3 - Q1 of SSE over seeds (linear interpolation); best = min over seeds"
+
+KEY_COLUMNS = ["controller", "algo", "variant", "particles", "iterations", "disturbance", "seed"]
+RESULT_COLUMNS = (
+    KEY_COLUMNS
+    + ["best_sse", "status", "error"]
+    + list(GAINS)
+    + [f"metric_{m}" for m in METRICS]
+    + ["evaluations", "diverged_evaluations", "wall_time_s", "config_hash", "version", "job_dir"]
+)
+SORT_COLUMNS = [
+    "controller",
+    "algo",
+    "variant",
+    "disturbance",
+    "particles",
+    "iterations",
+    "seed",
+    "job_dir",
+]
+_INT_COLUMNS = ["particles", "iterations", "seed", "evaluations", "diverged_evaluations"]
+_FLOAT_COLUMNS = (
+    ["disturbance", "best_sse", *GAINS] + [f"metric_{m}" for m in METRICS] + ["wall_time_s"]
+)
+_STR_COLUMNS = ["controller", "algo", "variant", "status", "error", "config_hash", "version", "job_dir"]
+FAILED_COLUMNS = ["job_dir", "status", "error", *KEY_COLUMNS]
+
+FLOAT_FMT = "{:.4f}"
+
+
+# ----------------------------------------------------------------------------------------
+# Collecting job results
+# ----------------------------------------------------------------------------------------
+def _as_float(value: Any) -> float:
+    """JSON number (or null/missing) -> float, NaN when absent or not a number."""
+    try:
+        return float(value) if value is not None else math.nan
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _as_int(value: Any) -> Any:
+    try:
+        return int(value) if value is not None else pd.NA
+    except (TypeError, ValueError):
+        return pd.NA
+
+
+def _invalid_row(job_dir: str, reason: str) -> dict[str, Any]:
+    return {"status": "invalid", "error": reason, "job_dir": job_dir}
+
+
+def _job_row(result_path: Path) -> dict[str, Any]:
+    """One tidy row from one ``result.json``; unreadable files become ``invalid`` rows."""
+    job_dir = str(result_path.parent)
+    try:
+        data = json.loads(result_path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return _invalid_row(job_dir, f"unreadable result.json: {exc}")
+    if not isinstance(data, dict):
+        return _invalid_row(job_dir, "result.json does not hold a JSON object")
+
+    gains = data.get("best_gains") or {}
+    metrics = data.get("metrics") or {}
+    row: dict[str, Any] = {
+        "controller": data.get("controller"),
+        "algo": data.get("algo"),
+        "variant": data.get("variant"),
+        "particles": _as_int(data.get("particles")),
+        "iterations": _as_int(data.get("iterations")),
+        "disturbance": _as_float(data.get("disturbance")),
+        "seed": _as_int(data.get("seed")),
+        "best_sse": _as_float(data.get("best_sse")),
+        "status": data.get("status"),
+        "error": data.get("error"),
+        **{g: _as_float(gains.get(g)) if isinstance(gains, dict) else math.nan for g in GAINS},
+        **{
+            f"metric_{m}": _as_float(metrics.get(m)) if isinstance(metrics, dict) else math.nan
+            for m in METRICS
+        },
+        "evaluations": _as_int(data.get("evaluations")),
+        "diverged_evaluations": _as_int(data.get("diverged_evaluations")),
+        "wall_time_s": _as_float(data.get("wall_time_s")),
+        "config_hash": data.get("config_hash"),
+        "version": data.get("version"),
+        "job_dir": job_dir,
+    }
+    problem = _validate(row)
+    if problem:
+        row["status"], row["error"] = "invalid", problem
+    return row
+
+
+def _validate(row: dict[str, Any]) -> str | None:
+    """Reason a parsed row can't enter the statistics, or None when it is usable."""
+    if row["status"] not in ("ok", "failed"):
+        return f"unknown status {row['status']!r}"
+    missing = [k for k in ("controller", "algo", "particles", "iterations", "seed") if row[k] is None or row[k] is pd.NA]
+    if math.isnan(row["disturbance"]):
+        missing.append("disturbance")
+    if missing:
+        return f"result.json lacks {', '.join(missing)}"
+    if row["status"] == "ok" and not math.isfinite(row["best_sse"]):
+        return "status ok but best_sse missing or not finite"
+    return None
+
+
+def _empty_results() -> pd.DataFrame:
+    return _coerce(pd.DataFrame({c: [] for c in RESULT_COLUMNS}))
+
+
+def _coerce(df: pd.DataFrame) -> pd.DataFrame:
+    """Fixed column order and dtypes, whatever subset of fields the jobs had."""
+    df = df.reindex(columns=RESULT_COLUMNS)
+    for c in _INT_COLUMNS:
+        df[c] = pd.array(df[c].tolist(), dtype="Int64") if len(df) else pd.array([], dtype="Int64")
+    for c in _FLOAT_COLUMNS:
+        df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
+    for c in _STR_COLUMNS:
+        df[c] = df[c].astype(object).where(df[c].notna(), None)
+    return df
+
+
+def collect_results(dirs: Sequence[str | Path]) -> pd.DataFrame:
+    """Gather every ``result.json`` found (recursively) under ``dirs`` into one table.
+
+    Parameters
+    ----------
+    dirs : Sequence[str or pathlib.Path]
+        Sweep folders (or single job folders). Paths are kept as given, so ``job_dir`` is
+        relative to the current directory when ``dirs`` are.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per job with columns :data:`RESULT_COLUMNS`: job keys, ``best_sse``
+        (SSE, cm^2), ``status`` (``"ok"``, ``"failed"``, or ``"invalid"`` for an unreadable
+        or incomplete ``result.json``), ``error``, the best gains ``c1, c2, Q, K``, the
+        metrics as ``metric_<name>``, ``evaluations``, ``diverged_evaluations``,
+        ``wall_time_s`` (s), ``config_hash``, ``version`` and ``job_dir``. Rows are sorted by
+        :data:`SORT_COLUMNS`. Empty (with those columns) if nothing was found.
+
+    Raises
+    ------
+    FileNotFoundError
+        If one of ``dirs`` does not exist.
+    """
+    paths: set[Path] = set()
+    for d in dirs:
+        d = Path(d)
+        if not d.exists():
+            raise FileNotFoundError(f"folder does not exist: {d}")
+        paths.update([d] if d.name == "result.json" else d.rglob("result.json"))
+    if not paths:
+        return _empty_results()
+    df = _coerce(pd.DataFrame([_job_row(p) for p in sorted(paths)]))
+    return df.sort_values(SORT_COLUMNS, kind="stable", na_position="last", ignore_index=True)
+
+
+# ----------------------------------------------------------------------------------------
+# Paper values and selection of the slice a table summarises
+# ----------------------------------------------------------------------------------------
+def paper_table2() -> pd.DataFrame:
+    """Published Table II: ``controller, algo, particles, iterations, sse`` (cm^2) at 10500 N."""
+    return pd.read_csv(DATA_DIR / "paper_table2.csv")
+
+
+def paper_table3() -> pd.DataFrame:
+    """Published Table III: best budget and SSE (cm^2) per controller x algorithm at 10500 N."""
+    return pd.read_csv(DATA_DIR / "paper_table3.csv")
+
+
+def successful(results: pd.DataFrame) -> pd.DataFrame:
+    return results[results["status"] == "ok"]
+
+
+def _pick_disturbance(ok: pd.DataFrame, disturbance: float | None) -> tuple[float | None, str]:
+    """The disturbance [N] a table is built at, and why it was chosen."""
+    if disturbance is not None:
+        return float(disturbance), "requested"
+    values = ok["disturbance"].dropna()
+    if values.empty:
+        return None, "no successful jobs"
+    if np.isclose(values, PAPER_DISTURBANCE).any():
+        return PAPER_DISTURBANCE, "the paper's value"
+    counts = values.value_counts()
+    if len(counts) == 1:
+        return float(counts.index[0]), "the only value present"
+    top = counts[counts == counts.max()].index
+    return float(min(top)), "the most frequent value present (paper's 10500 N absent)"
+
+
+def _pick_variant(ok: pd.DataFrame, variant: str | None) -> str | None:
+    if variant is not None:
+        return variant
+    values = ok["variant"].dropna()
+    if values.empty:
+        return None
+    if (values == PAPER_VARIANT).any():
+        return PAPER_VARIANT
+    counts = values.value_counts()
+    return str(min(counts[counts == counts.max()].index))
+
+
+def select_slice(
+    results: pd.DataFrame, disturbance: float | None, variant: str | None
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Successful jobs at one disturbance and one algorithm variant, plus table metadata."""
+    ok = successful(results)
+    dist, why = _pick_disturbance(ok, disturbance)
+    var = _pick_variant(ok, variant)
+    sel = ok
+    if dist is not None:
+        sel = sel[np.isclose(sel["disturbance"].astype(float), dist)]
+    if var is not None:
+        sel = sel[sel["variant"] == var]
+    meta = {"disturbance": dist, "disturbance_source": why, "variant": var}
+    return sel, meta
+
+
+def _groups(sel: pd.DataFrame) -> list[tuple[str, str]]:
+    """Controller x algorithm column groups: the paper's six first, then any others."""
+    known = [(c, a) for c in CONTROLLERS for a in ALGOS]
+    extra = sorted(
+        {(c, a) for c, a in zip(sel["controller"], sel["algo"], strict=True)} - set(known)
+    )
+    return known + extra
+
+
+def budgets_present(sel: pd.DataFrame) -> list[tuple[int, int]]:
+    return sorted({(int(p), int(i)) for p, i in zip(sel["particles"], sel["iterations"], strict=True)})
+
+
+def table2_budgets(sel: pd.DataFrame) -> list[tuple[int, int]]:
+    """Rows of Table II: the paper's budgets that are present, else every budget present."""
+    present = budgets_present(sel)
+    paper = [b for b in PAPER_BUDGETS if b in present]
+    return paper or present
+
+
+def _stats(sse: np.ndarray) -> dict[str, float | int]:
+    """Median, IQR, best (min) and count of one cell's SSEs over seeds (cm^2)."""
+    if sse.size == 0:
+        return {"median": math.nan, "iqr": math.nan, "best": math.nan, "n": 0}
+    q1, q3 = np.percentile(sse, [25, 75])
+    return {"median": float(np.median(sse)), "iqr": float(q3 - q1), "best": float(sse.min()), "n": int(sse.size)}
+
+
+def _cell_sse(sel: pd.DataFrame, controller: str, algo: str, particles: int, iterations: int) -> np.ndarray:
+    m = (
+        (sel["controller"] == controller)
+        & (sel["algo"] == algo)
+        & (sel["particles"] == particles)
+        & (sel["iterations"] == iterations)
+    )
+    return np.sort(sel.loc[m, "best_sse"].to_numpy(dtype=float))
+
+
+def _paper_lookup(paper: pd.DataFrame) -> dict[tuple[str, str, int, int], float]:
+    return {
+        (r.controller, r.algo, int(r.particles), int(r.iterations)): float(r.sse)
+        for r in paper.itertuples(index=False)
+    }
+
+
+def _caption(kind: str, meta: dict[str, Any]) -> str:
+    dist = meta["disturbance"]
+    dist_txt = "no data" if dist is None else f"{dist:g} N ({meta['disturbance_source']})"
+    parts = [kind, f"disturbance {dist_txt}", f"variant {meta['variant']}"]
+    if dist is not None and not math.isclose(dist, PAPER_DISTURBANCE):
+        parts.append(f"paper values are published at {PAPER_DISTURBANCE:g} N")
+    return "; ".join(parts)
+
+
+# ----------------------------------------------------------------------------------------
+# Tables
+# ----------------------------------------------------------------------------------------
+def _grid(
+    sel: pd.DataFrame,
+    rows: list[tuple],
+    groups: list[tuple[str, str]],
+    row_filter: Any,
+    paper: dict[tuple[str, str, int, int], float] | None,
+) -> pd.DataFrame:
+    """Summary grid: one row per ``rows`` key, (controller, algo, stat) columns."""
+    stats = STATS2 if paper is not None else STATS2[:-1]
+    data: dict[tuple[str, str, str], list[Any]] = {(c, a, s): [] for c, a in groups for s in stats}
+    for key in rows:
+        part, (p, i) = row_filter(sel, key)
+        for c, a in groups:
+            cell = _stats(_cell_sse(part, c, a, p, i))
+            if paper is not None:
+                cell["paper"] = paper.get((c, a, p, i), math.nan)
+            for s in stats:
+                data[(c, a, s)].append(cell[s])
+    df = pd.DataFrame(data)
+    df.columns = pd.MultiIndex.from_tuples(df.columns, names=["controller", "algo", "stat"])
+    for c, a in groups:
+        df[(c, a, "n")] = df[(c, a, "n")].astype(int)
+    return df
+
+
+def table2(
+    results: pd.DataFrame, disturbance: float | None = None, *, variant: str | None = None
+) -> pd.DataFrame:
+    """Table II: SSE over seeds per budget and controller x algorithm, beside the paper's.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame
+        Output of :func:`collect_results`; only ``status == "ok"`` rows are used.
+    disturbance : float, optional
+        Load disturbance [N] to tabulate. Default: the paper's 10500 N when present, else
+        the only / most frequent value.
+    variant : str, optional
+        Algorithm variant. Default: ``"paper"`` when present, else the most frequent.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``(particles, iterations)`` over the paper's budgets present (or all budgets
+        when none of them is); columns ``(controller, algo, stat)`` for CSMC/MSMC x
+        PSO/GSA/PSOGSA with stats ``median``, ``iqr``, ``best`` (min), ``n`` (seeds) and
+        ``paper`` (published SSE, cm^2; NaN where not published). ``attrs`` holds
+        ``disturbance``, ``disturbance_source``, ``variant`` and ``caption``.
+    """
+    sel, meta = select_slice(results, disturbance, variant)
+    budgets = table2_budgets(sel)
+    df = _grid(sel, budgets, _groups(sel), lambda s, b: (s, b), _paper_lookup(paper_table2()))
+    df.index = pd.MultiIndex.from_tuples(budgets, names=["particles", "iterations"]) if budgets else (
+        pd.MultiIndex.from_arrays([[], []], names=["particles", "iterations"])
+    )
+    df.attrs.update(meta, caption=_caption("Table II: SSE [cm^2] over seeds; " + SPREAD_NOTE, meta))
+    return df
+
+
+def table3(
+    results: pd.DataFrame, disturbance: float | None = None, *, variant: str | None = None
+) -> pd.DataFrame:
+    """Table III: the best budget per controller x algorithm, beside the paper's choice.
+
+    The best budget is the one with the lowest median SSE over seeds among all budgets
+    present; ties go to the fewer evaluations (particles x iterations), then fewer particles.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame
+        Output of :func:`collect_results`.
+    disturbance : float, optional
+        Load disturbance [N]; default as in :func:`table2`.
+    variant : str, optional
+        Algorithm variant; default as in :func:`table2`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``(controller, algo)``; columns ``particles``, ``iterations``, ``median``,
+        ``best``, ``n`` (ours; NA when the pair has no data) and ``paper_particles``,
+        ``paper_iterations``, ``paper_sse`` (cm^2). ``attrs`` as in :func:`table2`.
+    """
+    sel, meta = select_slice(results, disturbance, variant)
+    paper = {(r.controller, r.algo): r for r in paper_table3().itertuples(index=False)}
+    budgets = budgets_present(sel)
+    rows = []
+    groups = _groups(sel)
+    for c, a in groups:
+        best = _best_budget(sel, c, a, budgets)
+        pr = paper.get((c, a))
+        rows.append(
+            {
+                **best,
+                "paper_particles": pd.NA if pr is None else int(pr.particles),
+                "paper_iterations": pd.NA if pr is None else int(pr.iterations),
+                "paper_sse": math.nan if pr is None else float(pr.sse),
+            }
+        )
+    df = pd.DataFrame(rows, index=pd.MultiIndex.from_tuples(groups, names=["controller", "algo"]))
+    for col in ("particles", "iterations", "n", "paper_particles", "paper_iterations"):
+        df[col] = pd.array(df[col].tolist(), dtype="Int64")
+    df.attrs.update(
+        meta,
+        caption=_caption(
+            "Table III: budget with the lowest median SSE [cm^2] over seeds "
+            "(ties: fewer particles x iterations); best = min over seeds",
+            meta,
+        ),
+    )
+    return df
+
+
+def _best_budget(
+    sel: pd.DataFrame, controller: str, algo: str, budgets: list[tuple[int, int]]
+) -> dict[str, Any]:
+    candidates = []
+    for p, i in budgets:
+        st = _stats(_cell_sse(sel, controller, algo, p, i))
+        if st["n"]:
+            candidates.append(((st["median"], p * i, p, i), p, i, st))
+    if not candidates:
+        return {"particles": pd.NA, "iterations": pd.NA, "median": math.nan, "best": math.nan, "n": 0}
+    _, p, i, st = min(candidates, key=lambda c: c[0])
+    return {"particles": p, "iterations": i, "median": st["median"], "best": st["best"], "n": st["n"]}
+
+
+def disturbance_table(results: pd.DataFrame, *, variant: str | None = None) -> pd.DataFrame:
+    """SSE over seeds per disturbance (and Table II budget) and controller x algorithm.
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``(disturbance [N], particles, iterations)``; columns
+        ``(controller, algo, stat)`` with ``median``, ``iqr``, ``best``, ``n``.
+    """
+    ok = successful(results)
+    var = _pick_variant(ok, variant)
+    sel = ok if var is None else ok[ok["variant"] == var]
+    budgets = table2_budgets(sel)
+    dists = sorted(set(sel["disturbance"].astype(float)))
+    keys = [(d, p, i) for d in dists for p, i in budgets]
+
+    def by_dist(s: pd.DataFrame, key: tuple) -> tuple[pd.DataFrame, tuple[int, int]]:
+        return s[s["disturbance"] == key[0]], (key[1], key[2])
+
+    df = _grid(sel, keys, _groups(sel), by_dist, None)
+    df.index = pd.MultiIndex.from_tuples(keys, names=["disturbance", "particles", "iterations"]) if keys else (
+        pd.MultiIndex.from_arrays([[], [], []], names=["disturbance", "particles", "iterations"])
+    )
+    meta = {"disturbance": None, "disturbance_source": "all", "variant": var}
+    df.attrs.update(
+        meta,
+        caption=f"SSE [cm^2] over seeds vs load disturbance [N]; variant {var}; {SPREAD_NOTE}",
+    )
+    return df
+
+
+# ----------------------------------------------------------------------------------------
+# Writers (CSV exact, Markdown/LaTeX fixed 4 decimals)
+# ----------------------------------------------------------------------------------------
+def _flat(df: pd.DataFrame) -> pd.DataFrame:
+    """Flatten ``(controller, algo, stat)`` columns to ``controller/algo/stat`` names."""
+    out = df.copy()
+    if isinstance(out.columns, pd.MultiIndex):
+        out.columns = ["/".join(map(str, c)) for c in out.columns]
+    return out.reset_index()
+
+
+def _csv_text(df: pd.DataFrame) -> str:
+    # Default float formatting is repr(): shortest round-trip, so CSV values equal the
+    # job results exactly and the text is reproducible.
+    return df.to_csv(index=False, lineterminator="\n")
+
+
+def _fmt(value: Any) -> str:
+    if value is None or value is pd.NA or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return FLOAT_FMT.format(float(value))
+    return str(value)
+
+
+def _md_table(header: list[str], rows: list[list[str]]) -> str:
+    def esc(s: str) -> str:
+        return s.replace("|", "\\|")
+
+    lines = ["| " + " | ".join(map(esc, header)) + " |", "|" + "|".join(["---"] * len(header)) + "|"]
+    lines += ["| " + " | ".join(map(esc, r)) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+_TEX_ESCAPES = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
+                "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}"}
+
+
+def _tex(s: str) -> str:
+    return "".join(_TEX_ESCAPES.get(ch, ch) for ch in s)
+
+
+def _budget_label(key: tuple) -> str:
+    return "(" + ", ".join(_fmt(k) if not isinstance(k, float) else f"{k:g}" for k in key) + ")"
+
+
+def _group_cells(df: pd.DataFrame, row: int, c: str, a: str) -> tuple[str, str]:
+    """(ours, paper) text of one grid cell: ``median [IQR; best; n]`` and the published SSE."""
+    g = lambda s: df[(c, a, s)].iloc[row]  # noqa: E731
+    if int(g("n")) == 0:
+        ours = "-"
+    else:
+        ours = f"{_fmt(g('median'))} [IQR {_fmt(g('iqr'))}; best {_fmt(g('best'))}; n={int(g('n'))}]"
+    paper = _fmt(g("paper")) if (c, a, "paper") in df.columns else ""
+    return ours, paper
+
+
+def _grid_groups(df: pd.DataFrame) -> list[tuple[str, str]]:
+    return list(dict.fromkeys((c, a) for c, a, _ in df.columns))
+
+
+def _label(c: str, a: str) -> str:
+    return f"{DISPLAY.get(c, c)} {DISPLAY.get(a, a)}"
+
+
+def grid_markdown(df: pd.DataFrame) -> str:
+    """Markdown of a Table II-like grid: ``median [IQR; best; n]; paper`` per cell."""
+    groups = _grid_groups(df)
+    has_paper = any(s == "paper" for *_, s in df.columns)
+    header = ["(" + ", ".join(df.index.names) + ")"] + [_label(c, a) for c, a in groups]
+    rows = []
+    for r, key in enumerate(df.index):
+        cells = []
+        for c, a in groups:
+            ours, paper = _group_cells(df, r, c, a)
+            cells.append(f"{ours}; paper {paper}" if has_paper else ours)
+        rows.append([_budget_label(key)] + cells)
+    return f"**{df.attrs.get('caption', '')}**\n\n" + _md_table(header, rows)
+
+
+def grid_latex(df: pd.DataFrame) -> str:
+    """LaTeX tabular of a Table II-like grid, controller/algorithm as two header rows."""
+    groups = _grid_groups(df)
+    has_paper = any(s == "paper" for *_, s in df.columns)
+    per = 2 if has_paper else 1
+    ctrl = list(dict.fromkeys(c for c, _ in groups))
+    lines = [
+        "% " + _tex(df.attrs.get("caption", "")),
+        r"\begin{tabular}{l" + "r" * (per * len(groups)) + "}",
+        r"\hline",
+    ]
+    head1 = [_tex("(" + ", ".join(df.index.names) + ")")]
+    head1 += [rf"\multicolumn{{{per * sum(1 for g in groups if g[0] == c)}}}{{c}}{{{DISPLAY.get(c, c)}}}" for c in ctrl]
+    lines.append(" & ".join(head1) + r" \\")
+    head2 = [""] + [rf"\multicolumn{{{per}}}{{c}}{{{_tex(DISPLAY.get(a, a))}}}" for _, a in groups]
+    lines.append(" & ".join(head2) + r" \\")
+    if has_paper:
+        lines.append(" & ".join([""] + ["ours", "paper"] * len(groups)) + r" \\")
+    lines.append(r"\hline")
+    for r, key in enumerate(df.index):
+        cells = [_tex(_budget_label(key))]
+        for c, a in groups:
+            ours, paper = _group_cells(df, r, c, a)
+            n = int(df[(c, a, "n")].iloc[r])
+            if n:
+                iqr, best = _fmt(df[(c, a, "iqr")].iloc[r]), _fmt(df[(c, a, "best")].iloc[r])
+                ours = rf"{_fmt(df[(c, a, 'median')].iloc[r])} {{\scriptsize ({iqr}; {best}; {n})}}"
+            cells.append(ours)
+            if has_paper:
+                cells.append(paper)
+        lines.append(" & ".join(cells) + r" \\")
+    lines += [r"\hline", r"\end{tabular}", "% cells: median (IQR; best; n) of SSE [cm^2] over seeds", ""]
+    return "\n".join(lines)
+
+
+_T3_HEADER = ["controller", "algorithm", "particles", "iterations", "median SSE", "best SSE", "n",
+              "paper particles", "paper iterations", "paper SSE"]
+
+
+def _t3_rows(df: pd.DataFrame) -> list[list[str]]:
+    cols = ["particles", "iterations", "median", "best", "n", "paper_particles", "paper_iterations", "paper_sse"]
+    return [
+        [DISPLAY.get(c, c), DISPLAY.get(a, a)] + [_fmt(df.loc[(c, a), k]) for k in cols]
+        for c, a in df.index
+    ]
+
+
+def table3_markdown(df: pd.DataFrame) -> str:
+    """Markdown of :func:`table3`."""
+    return f"**{df.attrs.get('caption', '')}**\n\n" + _md_table(_T3_HEADER, _t3_rows(df))
+
+
+def table3_latex(df: pd.DataFrame) -> str:
+    """LaTeX tabular of :func:`table3`."""
+    lines = ["% " + _tex(df.attrs.get("caption", "")), r"\begin{tabular}{llrrrrrrrr}", r"\hline",
+             " & ".join(_tex(h) for h in _T3_HEADER) + r" \\", r"\hline"]
+    lines += [" & ".join(_tex(x) for x in r) + r" \\" for r in _t3_rows(df)]
+    lines += [r"\hline", r"\end{tabular}", ""]
+    return "\n".join(lines)
+
+
+def _write_grid(df: pd.DataFrame, out: Path, stem: str) -> dict[str, Path]:
+    paths = {f"{stem}.csv": out / f"{stem}.csv", f"{stem}.md": out / f"{stem}.md", f"{stem}.tex": out / f"{stem}.tex"}
+    atomic_write_text(paths[f"{stem}.csv"], _csv_text(_flat(df)))
+    atomic_write_text(paths[f"{stem}.md"], grid_markdown(df))
+    atomic_write_text(paths[f"{stem}.tex"], grid_latex(df))
+    return paths
+
+
+def _write_table3(df: pd.DataFrame, out: Path, stem: str) -> dict[str, Path]:
+    paths = {f"{stem}.csv": out / f"{stem}.csv", f"{stem}.md": out / f"{stem}.md", f"{stem}.tex": out / f"{stem}.tex"}
+    atomic_write_text(paths[f"{stem}.csv"], _csv_text(df.reset_index()))
+    atomic_write_text(paths[f"{stem}.md"], table3_markdown(df))
+    atomic_write_text(paths[f"{stem}.tex"], table3_latex(df))
+    return paths
+
+
+def failed_jobs(results: pd.DataFrame) -> pd.DataFrame:
+    """Jobs excluded from the statistics (``failed`` or ``invalid``), with their reasons."""
+    bad = results[results["status"] != "ok"]
+    return bad.reindex(columns=FAILED_COLUMNS).sort_values("job_dir", kind="stable", ignore_index=True)
+
+
+def write_tables(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
+    """Write the result table, Tables II and III and the failed-job list into ``out_dir``.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame
+        Output of :func:`collect_results`.
+    out_dir : str or pathlib.Path
+        Output folder (created if needed).
+
+    Returns
+    -------
+    dict[str, pathlib.Path]
+        File name -> path for ``results.parquet``, ``results.csv``, ``table2.{csv,md,tex}``,
+        ``table3.{csv,md,tex}``, ``failed_jobs.csv`` and, when more than one disturbance is
+        present, ``disturbance.{csv,md,tex}``. When the successful jobs hold more than one
+        algorithm variant, Tables II/III of the non-default variants are written as
+        ``table2_<variant>.*`` / ``table3_<variant>.*``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+
+    paths["results.parquet"] = out / "results.parquet"
+    with atomic_path(paths["results.parquet"]) as tmp:
+        results.to_parquet(tmp, index=False)
+    paths["results.csv"] = out / "results.csv"
+    atomic_write_text(paths["results.csv"], _csv_text(results))
+
+    t2 = table2(results)
+    paths |= _write_grid(t2, out, "table2")
+    paths |= _write_table3(table3(results), out, "table3")
+    ok = successful(results)
+    for var in sorted(set(ok["variant"].dropna()) - {t2.attrs["variant"]}):
+        paths |= _write_grid(table2(results, variant=var), out, f"table2_{var}")
+        paths |= _write_table3(table3(results, variant=var), out, f"table3_{var}")
+    if ok["disturbance"].nunique() > 1:
+        paths |= _write_grid(disturbance_table(results), out, "disturbance")
+
+    paths["failed_jobs.csv"] = out / "failed_jobs.csv"
+    atomic_write_text(paths["failed_jobs.csv"], _csv_text(failed_jobs(results)))
+    return paths
+
+
+# ----------------------------------------------------------------------------------------
+# Command line
+# ----------------------------------------------------------------------------------------
+def load_or_report(dirs: Sequence[str | Path]) -> pd.DataFrame | None:
+    """Collect results for a CLI; print a clear error and return None if there is nothing."""
+    missing = [str(d) for d in dirs if not Path(d).exists()]
+    if missing:
+        print(f"error: folder does not exist: {', '.join(missing)}", file=sys.stderr)
+        return None
+    if not dirs:
+        print("error: no result folders given", file=sys.stderr)
+        return None
+    results = collect_results(dirs)
+    if results.empty:
+        print(f"error: no result.json found under: {', '.join(map(str, dirs))}", file=sys.stderr)
+        return None
+    return results
+
+
+def report_bad_jobs(results: pd.DataFrame) -> int:
+    """Print job counts and each failed/invalid job; return how many were bad."""
+    counts = results["status"].value_counts()
+    n_ok, n_failed, n_invalid = (int(counts.get(s, 0)) for s in ("ok", "failed", "invalid"))
+    print(f"{len(results)} jobs: {n_ok} ok, {n_failed} failed, {n_invalid} invalid")
+    bad = failed_jobs(results)
+    for r in bad.itertuples(index=False):
+        print(f"  {r.status}: {r.job_dir}: {r.error}")
+    return len(bad)
+
+
+def main(dirs: Sequence[str | Path], out_dir: str | Path = "outputs/tables") -> int:
+    """``python -m pipeline tables DIR...``: collect results and write the tables.
+
+    Returns
+    -------
+    int
+        0 on success, 1 when some jobs failed or were invalid (tables are still written
+        from the good ones), 2 when a folder is missing or holds no ``result.json``.
+    """
+    results = load_or_report(dirs)
+    if results is None:
+        return 2
+    n_bad = report_bad_jobs(results)
+    paths = write_tables(results, out_dir)
+    t2 = table2(results)
+    if t2.attrs["disturbance"] is not None:
+        print(
+            f"Tables II/III at disturbance {t2.attrs['disturbance']:g} N "
+            f"({t2.attrs['disturbance_source']}), variant {t2.attrs['variant']}"
+        )
+    print("wrote:")
+    for name in sorted(paths):
+        print(f"  {paths[name]}")
+    return 1 if n_bad else 0

@@ -1,0 +1,276 @@
+"""Tables II/III from fabricated sweeps: shape, exact values, failures, determinism, CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import tables
+
+PAIRS = [(c, a) for c in ("csmc", "msmc") for a in ("pso", "gsa", "psogsa")]
+
+
+@pytest.fixture
+def results(fake_sweep) -> pd.DataFrame:
+    return tables.collect_results([fake_sweep.root])
+
+
+def _expected_cells(fake_sweep) -> dict[tuple[str, str, int, int], np.ndarray]:
+    """SSEs over seeds per (controller, algo, particles, iterations), from the fabricated jobs."""
+    out: dict[tuple[str, str, int, int], list[float]] = {}
+    for j in fake_sweep.jobs:
+        out.setdefault((j["controller"], j["algo"], j["particles"], j["iterations"]), []).append(j["best_sse"])
+    return {k: np.array(v) for k, v in out.items()}
+
+
+# -- collect_results -----------------------------------------------------------------------
+def test_collect_results_one_row_per_job(fake_sweep, results):
+    assert len(results) == len(fake_sweep.jobs) + 2
+    assert {"controller", "algo", "variant", "particles", "iterations", "disturbance", "seed", "best_sse",
+            "status", "error", "c1", "c2", "Q", "K", "metric_sse", "metric_chattering", "evaluations",
+            "diverged_evaluations", "wall_time_s", "config_hash", "job_dir"} <= set(results.columns)
+    ok = results[results["status"] == "ok"]
+    assert len(ok) == len(fake_sweep.jobs)
+    by_dir = {j["job_dir"]: j for j in fake_sweep.jobs}
+    for row in ok.itertuples(index=False):
+        job = by_dir[row.job_dir]
+        assert row.best_sse == job["best_sse"]
+        assert row.c1 == job["best_gains"]["c1"] and row.K == job["best_gains"]["K"]
+        assert row.metric_iae == job["metrics"]["iae"]
+        assert row.evaluations == job["evaluations"]
+
+
+def test_collect_results_reports_failed_and_corrupt(fake_sweep, results):
+    failed = results[results["status"] == "failed"]
+    invalid = results[results["status"] == "invalid"]
+    assert failed["job_dir"].tolist() == [str(fake_sweep.failed_dir)]
+    assert "diverged" in failed["error"].iloc[0]
+    assert invalid["job_dir"].tolist() == [str(fake_sweep.corrupt_dir)]
+    assert "result.json" in invalid["error"].iloc[0]
+
+
+def test_collect_results_sorted_and_deterministic(fake_sweep, results):
+    again = tables.collect_results([fake_sweep.root])
+    pd.testing.assert_frame_equal(results, again)
+    ok = results[results["status"] == "ok"]
+    keys = list(zip(ok["controller"], ok["algo"], ok["particles"], ok["iterations"], ok["seed"]))
+    assert keys == sorted(keys)
+
+
+def test_collect_results_missing_folder(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        tables.collect_results([tmp_path / "nope"])
+
+
+def test_collect_results_empty_folder(tmp_path):
+    df = tables.collect_results([tmp_path])
+    assert df.empty and "best_sse" in df.columns
+
+
+# -- Table II ------------------------------------------------------------------------------
+def test_table2_shape(results):
+    t2 = tables.table2(results)
+    assert list(t2.index) == [(5, 10), (15, 30)]
+    assert list(t2.index.names) == ["particles", "iterations"]
+    groups = list(dict.fromkeys((c, a) for c, a, _ in t2.columns))
+    assert groups == PAIRS
+    assert set(t2.columns.get_level_values("stat")) == {"median", "iqr", "best", "n", "paper"}
+    assert t2.attrs["disturbance"] == 10500.0
+    assert "IQR" in t2.attrs["caption"]
+
+
+def test_table2_values_equal_job_results(fake_sweep, results):
+    t2 = tables.table2(results)
+    for (c, a, p, i), sse in _expected_cells(fake_sweep).items():
+        assert t2.loc[(p, i), (c, a, "median")] == np.median(sse)
+        assert t2.loc[(p, i), (c, a, "best")] == sse.min()
+        assert t2.loc[(p, i), (c, a, "n")] == len(sse)
+        q1, q3 = np.percentile(sse, [25, 75])
+        assert t2.loc[(p, i), (c, a, "iqr")] == pytest.approx(q3 - q1, rel=1e-12)
+
+
+def test_table2_paper_values(results):
+    t2 = tables.table2(results)
+    paper = pd.read_csv(Path(tables.__file__).parent / "data" / "paper_table2.csv")
+    for r in paper.itertuples(index=False):
+        if (r.particles, r.iterations) in t2.index:
+            assert t2.loc[(r.particles, r.iterations), (r.controller, r.algo, "paper")] == r.sse
+    assert t2.loc[(5, 10), ("msmc", "gsa", "paper")] == 1609.0
+
+
+def test_table2_falls_back_to_all_budgets(fake_sweep_factory):
+    sweep = fake_sweep_factory("odd", budgets=((7, 8), (9, 4)), with_bad_jobs=False)
+    t2 = tables.table2(tables.collect_results([sweep.root]))
+    assert list(t2.index) == [(7, 8), (9, 4)]
+    assert t2[[(c, a, "paper") for c, a in PAIRS]].isna().all().all()
+
+
+def test_table2_keeps_only_paper_budgets(fake_sweep_factory):
+    sweep = fake_sweep_factory("mixed", budgets=((5, 10), (20, 40)), seeds=(0,), with_bad_jobs=False)
+    t2 = tables.table2(tables.collect_results([sweep.root]))
+    assert list(t2.index) == [(5, 10)]
+
+
+def test_failed_jobs_excluded_from_statistics(results):
+    # The failed job is msmc/gsa at (5, 10): only the two ok seeds count.
+    assert tables.table2(results).loc[(5, 10), ("msmc", "gsa", "n")] == 2
+
+
+# -- Table III -----------------------------------------------------------------------------
+def test_table3_picks_min_median_budget(fake_sweep, results):
+    t3 = tables.table3(results)
+    cells = _expected_cells(fake_sweep)
+    assert list(t3.index) == PAIRS
+    for c, a in PAIRS:
+        cands = {(p, i): np.median(s) for (cc, aa, p, i), s in cells.items() if (cc, aa) == (c, a)}
+        (p, i), med = min(cands.items(), key=lambda kv: (kv[1], kv[0][0] * kv[0][1]))
+        row = t3.loc[(c, a)]
+        assert (row["particles"], row["iterations"]) == (p, i)
+        assert row["median"] == med
+        assert row["best"] == cells[(c, a, p, i)].min()
+        assert row["n"] == len(cells[(c, a, p, i)])
+
+
+def test_table3_tie_goes_to_fewer_evaluations(tmp_path):
+    rows = []
+    for p, i in ((15, 30), (5, 10)):
+        rows.append({"controller": "msmc", "algo": "pso", "variant": "paper", "particles": p,
+                     "iterations": i, "disturbance": 10500.0, "seed": 0, "best_sse": 1.5,
+                     "status": "ok", "job_dir": f"j{p}"})
+    results = tables._coerce(pd.DataFrame(rows))
+    row = tables.table3(results).loc[("msmc", "pso")]
+    assert (row["particles"], row["iterations"]) == (5, 10)
+
+
+def test_table3_paper_values(results):
+    t3 = tables.table3(results)
+    assert t3.loc[("msmc", "psogsa"), "paper_sse"] == 17.15
+    assert (t3.loc[("msmc", "pso"), "paper_particles"], t3.loc[("msmc", "pso"), "paper_iterations"]) == (20, 40)
+
+
+# -- disturbance selection -----------------------------------------------------------------
+def test_disturbance_default_and_table(fake_sweep_disturbances, tmp_path):
+    results = tables.collect_results([fake_sweep_disturbances.root])
+    t2 = tables.table2(results)
+    assert t2.attrs["disturbance"] == 10500.0
+    assert t2.loc[(5, 10), ("csmc", "pso", "n")] == 2
+    t2_low = tables.table2(results, disturbance=5000.0)
+    jobs = [j["best_sse"] for j in fake_sweep_disturbances.jobs
+            if (j["controller"], j["algo"], j["particles"], j["disturbance"]) == ("csmc", "pso", 5, 5000.0)]
+    assert t2_low.loc[(5, 10), ("csmc", "pso", "median")] == np.median(jobs)
+    paths = tables.write_tables(results, tmp_path / "out")
+    assert {"disturbance.csv", "disturbance.md", "disturbance.tex"} <= set(paths)
+    dist = pd.read_csv(paths["disturbance.csv"])
+    assert sorted(set(dist["disturbance"])) == [5000.0, 10500.0]
+
+
+def test_disturbance_without_paper_value_uses_most_frequent(fake_sweep_factory):
+    sweep = fake_sweep_factory("d", disturbances=(8000.0,), with_bad_jobs=False)
+    t2 = tables.table2(tables.collect_results([sweep.root]))
+    assert t2.attrs["disturbance"] == 8000.0
+    assert "10500" in t2.attrs["caption"]
+
+
+# -- writing -------------------------------------------------------------------------------
+def test_write_tables_files(results, tmp_path):
+    paths = tables.write_tables(results, tmp_path / "out")
+    expected = {"results.parquet", "results.csv", "table2.csv", "table2.md", "table2.tex",
+                "table3.csv", "table3.md", "table3.tex", "failed_jobs.csv"}
+    assert set(paths) == expected
+    assert all(p.is_file() and p.stat().st_size > 0 for p in paths.values())
+    assert not list((tmp_path / "out").glob(".*.tmp"))
+    for name in ("table2", "table3"):
+        for ext in ("csv", "md", "tex"):
+            text = paths[f"{name}.{ext}"].read_text()
+            assert "wall_time" not in text and "time_s" not in text
+    assert "\\begin{tabular}" in paths["table2.tex"].read_text()
+    assert "| (particles, iterations) |" in paths["table2.md"].read_text()
+    back = pd.read_parquet(paths["results.parquet"])
+
+    def plain(df: pd.DataFrame) -> pd.DataFrame:
+        # Parquet may bring strings back as pandas' string dtype; compare values only.
+        return df.astype(object).where(df.notna(), None).reset_index(drop=True)
+
+    pd.testing.assert_frame_equal(plain(back), plain(results))
+
+
+def test_table_csv_values_exact(fake_sweep, results, tmp_path):
+    paths = tables.write_tables(results, tmp_path / "out")
+    flat = pd.read_csv(paths["table2.csv"]).set_index(["particles", "iterations"])
+    for (c, a, p, i), sse in _expected_cells(fake_sweep).items():
+        assert flat.loc[(p, i), f"{c}/{a}/median"] == np.median(sse)
+        assert flat.loc[(p, i), f"{c}/{a}/best"] == sse.min()
+        assert flat.loc[(p, i), f"{c}/{a}/n"] == len(sse)
+    assert flat.loc[(15, 30), "msmc/psogsa/paper"] == 17.1532
+    t3 = pd.read_csv(paths["table3.csv"]).set_index(["controller", "algo"])
+    assert t3.loc[("csmc", "psogsa"), "paper_sse"] == 72.70
+
+
+def test_failed_jobs_csv(fake_sweep, results, tmp_path):
+    paths = tables.write_tables(results, tmp_path / "out")
+    failed = pd.read_csv(paths["failed_jobs.csv"])
+    assert sorted(failed["status"]) == ["failed", "invalid"]
+    assert set(failed["job_dir"]) == {str(fake_sweep.failed_dir), str(fake_sweep.corrupt_dir)}
+
+
+def test_failed_jobs_csv_empty_has_header(fake_sweep_factory, tmp_path):
+    sweep = fake_sweep_factory("clean", seeds=(0,), with_bad_jobs=False)
+    paths = tables.write_tables(tables.collect_results([sweep.root]), tmp_path / "out")
+    text = paths["failed_jobs.csv"].read_text()
+    assert text.startswith("job_dir,status,error") and text.count("\n") == 1
+
+
+def test_outputs_byte_identical_on_rewrite(fake_sweep, tmp_path):
+    first = tables.write_tables(tables.collect_results([fake_sweep.root]), tmp_path / "a")
+    second = tables.write_tables(tables.collect_results([fake_sweep.root]), tmp_path / "b")
+    for name in first:
+        if name.startswith(("table", "failed")) or name == "results.csv":
+            assert first[name].read_bytes() == second[name].read_bytes(), name
+    # Writing again into the same folder replaces files with identical bytes.
+    before = {n: p.read_bytes() for n, p in first.items()}
+    tables.write_tables(tables.collect_results([fake_sweep.root]), tmp_path / "a")
+    assert all(first[n].read_bytes() == b for n, b in before.items())
+
+
+# -- main ----------------------------------------------------------------------------------
+def test_main_reports_bad_jobs(fake_sweep, tmp_path, capsys):
+    rc = tables.main([str(fake_sweep.root)], out_dir=tmp_path / "out")
+    out = capsys.readouterr().out
+    assert rc == 1
+    assert f"{len(fake_sweep.jobs) + 2} jobs" in out and "1 failed" in out and "1 invalid" in out
+    assert str(fake_sweep.failed_dir) in out and str(fake_sweep.corrupt_dir) in out
+    assert "10500 N" in out
+    assert (tmp_path / "out" / "table2.csv").is_file()
+
+
+def test_main_clean_sweep_returns_0(fake_sweep_factory, tmp_path, capsys):
+    sweep = fake_sweep_factory("clean", seeds=(0,), with_bad_jobs=False)
+    assert tables.main([sweep.root], out_dir=tmp_path / "out") == 0
+    assert "0 failed, 0 invalid" in capsys.readouterr().out
+
+
+def test_main_missing_folder(tmp_path, capsys):
+    rc = tables.main([str(tmp_path / "missing")], out_dir=tmp_path / "out")
+    err = capsys.readouterr().err
+    assert rc == 2 and "does not exist" in err and "missing" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_main_no_results(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    rc = tables.main([tmp_path / "empty"], out_dir=tmp_path / "out")
+    assert rc == 2 and "no result.json" in capsys.readouterr().err
+
+
+def test_ok_job_without_sse_is_invalid(tmp_path):
+    job = tmp_path / "s" / "j"
+    job.mkdir(parents=True)
+    (job / "result.json").write_text(json.dumps({
+        "controller": "msmc", "algo": "pso", "variant": "paper", "particles": 5, "iterations": 10,
+        "disturbance": 10500.0, "seed": 0, "status": "ok", "error": None, "best_sse": None}))
+    df = tables.collect_results([tmp_path / "s"])
+    assert df["status"].tolist() == ["invalid"]

@@ -1,0 +1,435 @@
+"""Shared machinery of the swarm optimisers: validation, evaluation, result.
+
+Everything here is algorithm-agnostic; the three algorithms only supply an
+initial population and a move rule (see :class:`Swarm`).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+ALGORITHMS: tuple[str, ...] = ("pso", "gsa", "psogsa")
+VARIANTS: tuple[str, ...] = ("paper", "reference_code")
+
+# MATLAB's eps, the softening constant of Rashedi's and Mirjalili's code.
+MATLAB_EPS: float = 2.220446049250313e-16
+
+FloatArray = NDArray[np.float64]
+
+
+def _choices(values: tuple[str, ...]) -> str:
+    return ", ".join(repr(v) for v in values)
+
+
+# --------------------------------------------------------------------------
+# Options
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OptionSpec:
+    """Default value and admissible range of one algorithm constant.
+
+    Parameters
+    ----------
+    default
+        The value used when the caller does not set the option.
+    check
+        Predicate on the (float) value; ``None`` accepts any finite number.
+    allowed
+        Human-readable description of the admissible values, quoted in errors.
+    allow_none
+        Whether ``None`` is an admissible value (e.g. "no velocity clamp").
+    """
+
+    default: float | None
+    check: Callable[[float], bool] | None = None
+    allowed: str = "a finite number"
+    allow_none: bool = False
+
+
+def resolve_options(
+    algo: str, variant: str, specs: Mapping[str, OptionSpec], given: Mapping[str, Any]
+) -> dict[str, float | None]:
+    """Merge user options over the defaults, validating names and values.
+
+    Parameters
+    ----------
+    algo, variant
+        Only used in error messages.
+    specs
+        The option table of the algorithm variant.
+    given
+        Options passed by the caller.
+
+    Returns
+    -------
+    dict
+        Every constant of the algorithm with the value actually used.
+
+    Raises
+    ------
+    ValueError
+        On an unknown option name or an inadmissible value.
+    """
+    unknown = sorted(set(given) - set(specs))
+    if unknown:
+        raise ValueError(
+            f"unknown option(s) {', '.join(map(repr, unknown))} for algo {algo!r} "
+            f"variant {variant!r}; valid options are {_choices(tuple(specs))}"
+        )
+    resolved: dict[str, float | None] = {}
+    for name, spec in specs.items():
+        value = given.get(name, spec.default)
+        if value is None:
+            if not spec.allow_none:
+                raise ValueError(f"option {name} must be {spec.allowed}, got None")
+            resolved[name] = None
+            continue
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise ValueError(f"option {name} must be {spec.allowed}, got {value!r}")
+        fvalue = float(value)
+        if not math.isfinite(fvalue) or (spec.check is not None and not spec.check(fvalue)):
+            raise ValueError(f"option {name} must be {spec.allowed}, got {value!r}")
+        resolved[name] = fvalue
+    return resolved
+
+
+# --------------------------------------------------------------------------
+# Argument validation
+# --------------------------------------------------------------------------
+
+
+def validate_choice(name: str, value: object, allowed: tuple[str, ...]) -> str:
+    """Return ``value`` if it is one of ``allowed``, else raise ``ValueError``."""
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"{name} must be one of {_choices(allowed)}, got {value!r}")
+    return value
+
+
+def validate_count(name: str, value: object) -> int:
+    """Return ``value`` as ``int`` if it is an integer >= 1, else raise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def validate_bounds(bounds: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Split ``bounds`` of shape (d, 2) into finite lower and upper vectors.
+
+    Raises
+    ------
+    ValueError
+        If the shape is wrong, a bound is NaN or infinite, the range overflows,
+        or a lower bound is not strictly below its upper bound.
+    """
+    try:
+        arr = np.asarray(bounds, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"bounds must be a (d, 2) array of [low, high] numbers: {exc}") from None
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1:
+        raise ValueError(
+            f"bounds must have shape (d, 2) with d >= 1 rows of [low, high], got shape {arr.shape}"
+        )
+    for k, (low, high) in enumerate(arr):
+        if not (math.isfinite(low) and math.isfinite(high)):
+            raise ValueError(f"bounds[{k}]: bounds must be finite numbers, got [{low}, {high}]")
+        if not low < high:
+            raise ValueError(
+                f"bounds[{k}]: lower bound {low} must be below upper bound {high}"
+            )
+        if not math.isfinite(high - low):
+            raise ValueError(f"bounds[{k}]: range {low}..{high} overflows a float")
+    return arr[:, 0].copy(), arr[:, 1].copy()
+
+
+def make_rng(rng: object) -> np.random.Generator:
+    """Turn an int seed or a Generator into a Generator (never global state)."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
+        if rng < 0:
+            raise ValueError(f"rng must be a non-negative int seed or numpy Generator, got {rng!r}")
+        return np.random.default_rng(int(rng))
+    raise ValueError(
+        f"rng must be an int seed or a numpy.random.Generator, got {type(rng).__name__} {rng!r}"
+    )
+
+
+# --------------------------------------------------------------------------
+# Numerical helpers shared by GSA and PSO-GSA
+# --------------------------------------------------------------------------
+
+
+def matlab_round(x: float) -> int:
+    """Round half away from zero, as MATLAB's ``round`` (numpy rounds half to even)."""
+    return int(math.floor(abs(x) + 0.5)) * (1 if x >= 0 else -1)
+
+
+def gsa_masses(costs: FloatArray) -> FloatArray:
+    """Normalised GSA masses, eqs. (14)-(16) of Rashedi et al. (2009).
+
+    ``m_i = (fit_i - worst)/(best - worst)``, ``M_i = m_i / sum(m)``, with
+    minimisation (best = smallest cost).
+
+    Parameters
+    ----------
+    costs
+        Costs of the current population, may contain ``+inf``.
+
+    Returns
+    -------
+    ndarray
+        Masses summing to 1, never NaN. ``worst`` and ``best`` are taken over
+        the finite costs only and infinite-cost agents get mass 0, so a
+        diverged simulation cannot poison the others; when all finite costs
+        are equal (the paper's formula is 0/0) the finite agents share the
+        mass equally, and when every cost is infinite all agents do.
+    """
+    finite = np.isfinite(costs)
+    n_finite = int(finite.sum())
+    if n_finite == 0:
+        return np.full(costs.shape, 1.0 / costs.size)
+    fin = costs[finite]
+    best = fin.min()
+    worst = fin.max()
+    m = np.zeros_like(costs)
+    if best == worst:
+        m[finite] = 1.0
+    else:
+        # Halving first keeps (fit - worst) and (best - worst) from overflowing
+        # for extreme finite costs; halving is exact, so the ratio is unchanged.
+        m[finite] = (fin * 0.5 - worst * 0.5) / (best * 0.5 - worst * 0.5)
+    return m / m.sum()
+
+
+def kbest_count(t: int, iterations: int, particles: int, final_fraction: float) -> int:
+    """Number of agents that attract the others at iteration ``t`` (GSA's Kbest).
+
+    Falls linearly from all ``particles`` agents (t = 0) to
+    ``final_fraction`` of them (t = T), as in ``Gfield.m`` of Rashedi's code
+    v1.1: ``round(N * (f + (1 - t/T) (1 - f)))``, with MATLAB rounding (half
+    away from zero), but never below one agent (the code rounds to zero for
+    N < 25 at the last iteration, switching gravity off).
+
+    Parameters
+    ----------
+    t
+        Iteration number, 1-based.
+    iterations
+        Total number of iterations T.
+    particles
+        Population size N.
+    final_fraction
+        Fraction of the agents in Kbest at t = T (0.02 in the paper's code).
+    """
+    share = final_fraction + (1.0 - t / iterations) * (1.0 - final_fraction)
+    return int(min(particles, max(1, matlab_round(particles * share))))
+
+
+# --------------------------------------------------------------------------
+# Result and per-iteration state
+# --------------------------------------------------------------------------
+
+
+@dataclass
+class OptimResult:
+    """Outcome of :func:`eha.optim.minimize` (shaped like scipy's OptimizeResult).
+
+    Attributes
+    ----------
+    x : ndarray, shape (d,)
+        Best position ever evaluated.
+    fun : float
+        Its cost (``+inf`` if every evaluation diverged).
+    history : ndarray, shape (nit,)
+        Best-so-far cost after each iteration; non-increasing, last = ``fun``.
+    nfev : int
+        Number of objective evaluations, ``particles * nit``.
+    nit : int
+        Number of iterations run (``iterations`` unless the callback stopped).
+    algo : str
+        ``'pso'``, ``'gsa'`` or ``'psogsa'``.
+    variant : str
+        ``'paper'`` or ``'reference_code'``.
+    options : dict
+        Every constant of the algorithm with the value actually used.
+    message : str
+        How the run ended, naming algorithm and variant.
+    population : ndarray, shape (nit, particles, d), or None
+        Evaluated positions per iteration when ``record_population=True``.
+    population_costs : ndarray, shape (nit, particles), or None
+        Their costs (NaN already mapped to ``+inf``).
+    """
+
+    x: FloatArray
+    fun: float
+    history: FloatArray
+    nfev: int
+    nit: int
+    algo: str
+    variant: str
+    options: dict[str, float | None]
+    message: str
+    population: FloatArray | None = None
+    population_costs: FloatArray | None = None
+    success: bool = field(default=True)
+
+
+@dataclass(frozen=True)
+class IterationState:
+    """Read-only snapshot handed to the callback after each evaluation.
+
+    Attributes
+    ----------
+    iteration : int
+        1-based iteration number.
+    positions : ndarray, shape (particles, d)
+        Positions just evaluated (read-only).
+    costs : ndarray, shape (particles,)
+        Their costs, NaN mapped to ``+inf`` (read-only).
+    best_x : ndarray, shape (d,)
+        Best position evaluated so far (read-only).
+    best_cost : float
+        Its cost.
+    nfev : int
+        Evaluations so far.
+    """
+
+    iteration: int
+    positions: FloatArray
+    costs: FloatArray
+    best_x: FloatArray
+    best_cost: float
+    nfev: int
+
+
+def _readonly(a: FloatArray) -> FloatArray:
+    out = a.copy()
+    out.flags.writeable = False
+    return out
+
+
+# --------------------------------------------------------------------------
+# Algorithm protocol and the shared driver loop
+# --------------------------------------------------------------------------
+
+
+class Swarm(Protocol):
+    """What an algorithm supplies to :func:`run`."""
+
+    def initial_positions(self) -> FloatArray:
+        """First population, shape (particles, d), inside the bounds."""
+        ...
+
+    def move(
+        self, t: int, x: FloatArray, costs: FloatArray, best_x: FloatArray, best_cost: float
+    ) -> FloatArray:
+        """Next population from iteration ``t``'s evaluated population (inside the bounds)."""
+        ...
+
+
+def evaluate(fun: Callable[[FloatArray], ArrayLike], x: FloatArray) -> FloatArray:
+    """Evaluate the batch objective on a copy of ``x``; NaN becomes ``+inf``.
+
+    Raises
+    ------
+    ValueError
+        If ``fun`` returns the wrong number of costs or ``-inf``.
+    """
+    n = x.shape[0]
+    # A copy, so an objective that scribbles on its input cannot move the swarm.
+    raw = np.asarray(fun(x.copy()), dtype=float)
+    if raw.size != n or raw.ndim > 2:
+        raise ValueError(f"fun must return {n} costs (shape ({n},)), got shape {raw.shape}")
+    costs = raw.reshape(n).copy()
+    costs[np.isnan(costs)] = np.inf
+    if np.any(costs == -np.inf):
+        raise ValueError("fun returned -inf; costs must be finite or +inf (diverged)")
+    return costs
+
+
+def run(
+    swarm: Swarm,
+    fun: Callable[[FloatArray], ArrayLike],
+    *,
+    iterations: int,
+    algo: str,
+    variant: str,
+    options: dict[str, float | None],
+    callback: Callable[[IterationState], object] | None,
+    record_population: bool,
+) -> OptimResult:
+    """Evaluate-then-move loop common to all algorithms.
+
+    Each iteration evaluates the whole population exactly once, so a full run
+    costs ``particles * iterations`` evaluations; no move is computed after
+    the last evaluation because its positions would never be evaluated.
+    """
+    x = swarm.initial_positions()
+    history = np.empty(iterations)
+    pops: list[FloatArray] = []
+    pop_costs: list[FloatArray] = []
+    best_x = x[0].copy()
+    best_cost = math.inf
+    nfev = 0
+    nit = 0
+    stopped = False
+    for t in range(1, iterations + 1):
+        costs = evaluate(fun, x)
+        nfev += x.shape[0]
+        nit = t
+        k = int(np.argmin(costs))
+        # Strict improvement keeps the earliest of equal optima; t == 1 seeds
+        # the incumbent even when every cost is +inf.
+        if t == 1 or costs[k] < best_cost:
+            best_cost = float(costs[k])
+            best_x = x[k].copy()
+        history[t - 1] = best_cost
+        if record_population:
+            pops.append(x.copy())
+            pop_costs.append(costs.copy())
+        if callback is not None:
+            state = IterationState(
+                iteration=t,
+                positions=_readonly(x),
+                costs=_readonly(costs),
+                best_x=_readonly(best_x),
+                best_cost=best_cost,
+                nfev=nfev,
+            )
+            if callback(state) is True:
+                stopped = True
+                break
+        if t < iterations:
+            x = swarm.move(t, x, costs, best_x, best_cost)
+    if stopped:
+        message = f"stopped by callback at iteration {nit} of {iterations} ({algo}, variant {variant})"
+    else:
+        message = f"completed {iterations} iterations ({algo}, variant {variant})"
+    return OptimResult(
+        x=best_x,
+        fun=best_cost,
+        history=history[:nit].copy(),
+        nfev=nfev,
+        nit=nit,
+        algo=algo,
+        variant=variant,
+        options=dict(options),
+        message=message,
+        population=np.stack(pops) if record_population else None,
+        population_costs=np.stack(pop_costs) if record_population else None,
+    )
+
+
+def uniform_in_box(rng: np.random.Generator, low: FloatArray, high: FloatArray, n: int) -> FloatArray:
+    """``n`` points uniform in the box, clipped so float rounding cannot leave it."""
+    x = low + rng.random((n, low.size)) * (high - low)
+    return np.clip(x, low, high)

@@ -57,7 +57,8 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def _panels(n: int, *, width: float = 6.0, height: float = 4.0, sharey: bool = False) -> tuple[Figure, list]:
-    fig = Figure(figsize=(width * n, height), layout="constrained")
+    # at least 9 in wide so that the suptitle fits over a single panel
+    fig = Figure(figsize=(max(width * n, 9.0), height), layout="constrained")
     axes = fig.subplots(1, n, sharey=sharey, squeeze=False)[0]
     return fig, list(axes)
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.io import atomic_path, atomic_write_text
+from pipeline.io import atomic_path, atomic_write_json, atomic_write_text
 
 __all__ = [
     "CONTROLLERS",
@@ -733,8 +733,23 @@ def report_bad_jobs(results: pd.DataFrame) -> int:
     return len(bad)
 
 
-def main(dirs: Sequence[str | Path], out_dir: str | Path = "outputs/tables") -> int:
+def summary_metrics(results: pd.DataFrame) -> dict[str, object]:
+    """Headline numbers for ``dvc metrics``: Table III's median SSE per controller x algorithm,
+    and how many jobs there were and failed."""
+    t3 = table3(results)
+    best = {
+        f"{controller}_{algo}": (None if pd.isna(row["median"]) else float(row["median"]))
+        for (controller, algo), row in t3.iterrows()
+    }
+    return {"table3_median_sse": best, "jobs": int(len(results)),
+            "failed_or_invalid": int(len(failed_jobs(results)))}
+
+
+def main(dirs: Sequence[str | Path], out_dir: str | Path = "outputs/tables",
+         metrics_path: str | Path | None = None) -> int:
     """``python -m pipeline tables DIR...``: collect results and write the tables.
+
+    ``metrics_path``, when given, receives :func:`summary_metrics` as JSON (for DVC).
 
     Returns
     -------
@@ -747,6 +762,9 @@ def main(dirs: Sequence[str | Path], out_dir: str | Path = "outputs/tables") -> 
         return 2
     n_bad = report_bad_jobs(results)
     paths = write_tables(results, out_dir)
+    if metrics_path is not None:
+        paths["metrics"] = Path(metrics_path)
+        atomic_write_json(paths["metrics"], summary_metrics(results))
     t2 = table2(results)
     if t2.attrs["disturbance"] is not None:
         print(

@@ -5,11 +5,11 @@ defaults:
   - controller: msmc
   - algo: psogsa
   - reference: square
+  - _self_             # before the presets below, so that they override its values
   - budget: null
   - experiment: null
-  - override hydra/launcher: joblib
+  - override hydra/launcher: pipeline_joblib
   - override hydra/help: pipeline
-  - _self_
 
 name: default          # sweep folder: outputs/<name>/<job>
 disturbance: 10500.0   # constant load force F_L, N
@@ -28,8 +28,5 @@ hydra:
   sweep:
     dir: outputs/${name}
     subdir: ${controller.name}_${algo.name}-${algo.variant}_i${particles}_t${iterations}_F${disturbance}_s${seed}
-  launcher:
-    n_jobs: 2
-    verbose: 10
   job:
     chdir: false

@@ -3,6 +3,10 @@ a compiled stiff integrator and the metrics of the seed paper."""
 
 from importlib.metadata import PackageNotFoundError, version
 
+from ._numba_cache import configure as _configure_numba_cache
+
+_configure_numba_cache()  # before any kernel is defined
+
 from .controllers import CONTROLLERS, CSMC, GAIN_NAMES, MSMC, SlidingModeController, make_controller
 from .metrics import METRIC_NAMES, compute_metrics
 from .plant import PlantParams

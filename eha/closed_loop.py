@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from numba import njit
 
+from .branches import FREE, limited
 from .controllers import control_law
 from .plant import plant_derivatives
 from .reference import reference_at
@@ -15,12 +16,24 @@ N_STATES = 4
 
 
 @njit(cache=True, inline="always")
-def closed_loop_rhs(t, y, gains, ctrl, p, ref, load, u_max, out):
-    """Write dy/dt at time ``t`` (s) into ``out``; return the applied valve input u (V)."""
+def closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, out, layer=FREE, valve=FREE):
+    """Write dy/dt into ``out`` given the reference and its first three derivatives at the
+    current time (so that the integrator can share one evaluation of the reference between
+    stages at the same time); return the valve demand u_d (V) and the sliding variable S.
+
+    ``layer`` and ``valve`` hold the branches of sat(S/phi) and of the valve limit fixed (FREE:
+    the branches the state is on).
+    """
     x1, x2, x3, z = y[0], y[1], y[2], y[3]
-    r, r1, r2, r3 = reference_at(t, ref)
-    u, _ = control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p)
-    u = min(u_max, max(-u_max, u))
+    u_demand, S = control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer)
+    u = limited(u_demand, u_max, valve)
     out[0], out[1], out[2] = plant_derivatives(x1, x2, x3, u, load, p)
     out[3] = x1 - r
-    return u
+    return u_demand, S
+
+
+@njit(cache=True, inline="always")
+def closed_loop_rhs(t, y, gains, ctrl, p, ref, load, u_max, out):
+    """Write dy/dt at time ``t`` (s) into ``out``; return the valve demand u_d (V) and S."""
+    r, r1, r2, r3 = reference_at(t, ref)
+    return closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, out)

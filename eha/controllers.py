@@ -15,6 +15,8 @@ from typing import Mapping
 import numpy as np
 from numba import njit
 
+from .branches import FREE, limited
+
 MSMC_CODE, CSMC_CODE = 0, 1
 GAIN_NAMES: tuple[str, ...] = ("c1", "c2", "Q", "K")
 
@@ -125,16 +127,12 @@ def make_controller(controller: str | SlidingModeController) -> SlidingModeContr
 
 
 @njit(cache=True, inline="always")
-def _sat(v):
-    return min(1.0, max(-1.0, v))
-
-
-@njit(cache=True, inline="always")
-def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p):
+def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     """Valve demand u (V, before saturation) and sliding variable S of either controller.
 
     ``z`` is the integral of e1 = x1 - r (cm s), ``r1..r3`` the reference derivatives, ``load``
-    the true load force (N), used only when the controller feeds it forward.
+    the true load force (N), used only when the controller feeds it forward; ``layer`` the
+    branch of sat(S/phi) (FREE: the one S is on).
     """
     m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
     c1, c2, Q, K = gains[0], gains[1], gains[2], gains[3]
@@ -145,7 +143,7 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p):
     if code == MSMC_CODE:
         S = x2 + x3 + c1 * e1 + c2 * z  # (6)
         u = (  # (13), with the reaching law (11)
-            -Q * _sat(S / phi) - K * S
+            -Q * limited(S / phi, 1.0, layer) - K * S
             + (k / m) * x1 + (f / m) * x2 - (s / m) * x3 + f_ff / m
             + (s / kc) * x2 + (kl / kc) * x3
             - c1 * x2 + c1 * r1 - c2 * x1 + c2 * r
@@ -156,7 +154,7 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p):
         e3 = a - r2
         S = e3 + c2 * e2 + c1 * e1
         u = (
-            -Q * _sat(S / phi) - K * S - c2 * e3 - c1 * e2 + r3
+            -Q * limited(S / phi, 1.0, layer) - K * S - c2 * e3 - c1 * e2 + r3
             + (k / m) * x2 + (f / m) * a + (s / m) * ((s / kc) * x2 + (kl / kc) * x3)
         ) / ((s / m) * g)
     return u, S

@@ -3,7 +3,17 @@
 The closed loop is stiff: inside the boundary layer the reaching law makes S decay at the rate
 Q/phi + K, up to 1e6 1/s, while the tracking dynamics are a thousand times slower. An explicit
 method would need steps below 1e-6 s; this linearly implicit method takes steps set by the
-slow dynamics, about a thousand per 8 s run, with a finite-difference Jacobian of the 4 states.
+slow dynamics, with a finite-difference Jacobian of the 4 states.
+
+It is also non-smooth: sat(S/phi) and the valve limit |u| <= u_max have kinks, and after the
+load step at t = 0 (or, for poor gains, for the whole run) the valve bangs between its limits.
+A fourth-order step across a kink is neither accurate nor is its error estimate, so each step
+holds both branches fixed (the right-hand side it integrates is then smooth, see
+eha/branches.py), and a step that leaves them, at its end or at an inner stage, is shortened by
+secant steps on the switching function, evaluated on the step's own solution, until it ends
+just before the switching point; the next step starts on the branches past it. The third kink,
+max(Pa - x3, 0) when the load pressure reaches the supply pressure, has an unbounded slope
+that no held branch continues; only poor gains reach it, and the error control handles it. Steps also end exactly on the reference's breakpoints, where r''' jumps.
 
 Samples on the regular grid t_k = k Ts come from cubic Hermite interpolation between accepted
 steps (third order, matching the embedded error estimate), so the step size is not tied to Ts.
@@ -16,7 +26,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .closed_loop import N_STATES, closed_loop_rhs
+from .branches import FREE, branch_of, limiter_margin
+from .closed_loop import N_STATES, closed_loop_rhs_at_reference
+from .reference import reference_at
 
 # RODAS coefficients (Hairer & Wanner, Solving ODEs II, Sec. VI.4; code RODAS, METH=1) in the
 # formulation (I/(gamma h) - J) k_i = f(t + c_i h, y + sum a_ij k_j) + h d_i f_t + sum c_ij k_j / h.
@@ -34,6 +46,17 @@ C51, C52, C53, C54 = 0.7496443313967647e1, -0.1024680431464352e2, -0.33999903528
 C61, C62, C63, C64, C65 = (0.8083246795921522e1, -0.7981132988064893e1, -0.3152159432874371e2,
                            0.1631930543123136e2, -0.6058818238834054e1)
 
+# Step size control: growth and shrink limits per step, safety factor, first step and the
+# first step after a breakpoint, s.
+FAC_GROW, FAC_SHRINK, SAFETY = 6.0, 0.2, 0.9
+H_START, H_RESTART = 1e-5, 1e-4
+# A step is shortened to this fraction of the way to its switching point (secant estimate),
+# so that it ends on its own branches; a switching point closer to the step's start than
+# SWITCH_AT_START of the step counts as the start (the error of that is second order in it);
+# after MAX_SECANTS shortenings a step is taken on the free branches, under error control.
+SECANT_TARGET, SWITCH_AT_START, MAX_SECANTS = 0.999, 1e-3, 8
+_EPS = np.finfo(np.float64).eps
+
 # Status codes of a run.
 OK, DIVERGED, STEP_LIMIT, STEP_UNDERFLOW = 0, 1, 2, 3
 STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", STEP_LIMIT: "step limit", STEP_UNDERFLOW: "step underflow"}
@@ -41,7 +64,7 @@ STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", STEP_LIMIT: "step limit", STEP_U
 # Finite-difference increments are at least sqrt(eps) times these state scales, so that a state
 # at rest does not get an increment lost in the rounding of a large derivative.
 _FD_FLOOR = np.array([1e-2, 1e-1, 1.0, 1e-4])
-_SQRT_EPS = math.sqrt(np.finfo(np.float64).eps)
+_SQRT_EPS = math.sqrt(_EPS)
 
 
 @njit(cache=True)
@@ -84,6 +107,133 @@ def _lu_solve(a, piv, b):
         b[i] /= a[i, i]
 
 
+@njit(cache=True, inline="always")
+def _hermite(theta, h, y0, y1, f0, f1):
+    return ((1.0 - theta) * y0 + theta * y1
+            + theta * (theta - 1.0) * ((1.0 - 2.0 * theta) * (y1 - y0) + (theta - 1.0) * h * f0 + theta * h * f1))
+
+
+@njit(cache=True, inline="always")
+def _margin(S, u_demand, phi, u_max, layer, valve):
+    """The smaller distance to a switching point of the held branches (> 0: on both)."""
+    return min(limiter_margin(S, phi, layer), limiter_margin(u_demand, u_max, valve))
+
+
+@njit(cache=True)
+def _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f_work):
+    """df/dy by forward differences and the partial df/dt (through the reference), on the
+    held branches; f0 is the right-hand side at (t, y) on them."""
+    n = y.shape[0]
+    r, r1, r2, r3 = reference_at(t, ref)
+    for j in range(n):
+        saved = y[j]
+        delta = _SQRT_EPS * max(abs(saved), _FD_FLOOR[j])
+        y[j] = saved + delta
+        closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_work, layer, valve)
+        y[j] = saved
+        for i in range(n):
+            jac[i, j] = (f_work[i] - f0[i]) / delta
+    dt = _SQRT_EPS * max(t, 1e-3)
+    r, r1, r2, r3 = reference_at(t + dt, ref)
+    closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_work, layer, valve)
+    for i in range(n):
+        ft[i] = (f_work[i] - f0[i]) / dt
+
+
+@njit(cache=True, inline="always")
+def _stage(y_stage, t_stage, c, gains, ctrl, p, ref, load, u_max, layer, valve, f_stage, margin, c_min):
+    """Right-hand side at an inner stage; returns the smaller of ``margin`` and the stage's
+    margin to the held branches' switching points, with the stage's fraction of the step."""
+    r, r1, r2, r3 = reference_at(t_stage, ref)
+    u_d, S = closed_loop_rhs_at_reference(y_stage, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage,
+                                          layer, valve)
+    stage_margin = _margin(S, u_d, ctrl[2], u_max, layer, valve)
+    if stage_margin < margin:
+        return stage_margin, c
+    return margin, c_min
+
+
+@njit(cache=True)
+def _rodas_step(t, h, t_end, y, f0, jac, ft, gains, ctrl, p, ref, load, u_max, layer, valve,
+                rtol, atol, w, piv, k, y_new):
+    """One RODAS step of size h from (t, y) on the held branches, into ``y_new``.
+
+    ``t_end`` is the time at which the reference is taken for the last stages (t + h, or just
+    below a breakpoint); ``k`` is an (8, n) work array.
+
+    Returns
+    -------
+    norm : float
+        Scaled local error estimate; ``inf`` if the step is not finite or W is singular.
+    margin, c : float
+        The smallest margin of the inner stages to a switching point, and that stage's c.
+    """
+    n = y.shape[0]
+    k1, k2, k3, k4, k5, err, y_stage, f_stage = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
+    inv_gh = 1.0 / (GAMMA * h)
+    for i in range(n):
+        for j in range(n):
+            w[i, j] = -jac[i, j]
+        w[i, i] += inv_gh
+    if not _lu_factor(w, piv):
+        return math.inf, math.inf, 1.0
+    margin, c_min = math.inf, 1.0
+
+    for i in range(n):
+        k1[i] = f0[i] + h * D1 * ft[i]
+    _lu_solve(w, piv, k1)
+
+    for i in range(n):
+        y_stage[i] = y[i] + A21 * k1[i]
+    margin, c_min = _stage(y_stage, t + C2 * h, C2, gains, ctrl, p, ref, load, u_max, layer, valve,
+                           f_stage, margin, c_min)
+    for i in range(n):
+        k2[i] = f_stage[i] + h * D2 * ft[i] + C21 * k1[i] / h
+    _lu_solve(w, piv, k2)
+
+    for i in range(n):
+        y_stage[i] = y[i] + A31 * k1[i] + A32 * k2[i]
+    margin, c_min = _stage(y_stage, t + C3 * h, C3, gains, ctrl, p, ref, load, u_max, layer, valve,
+                           f_stage, margin, c_min)
+    for i in range(n):
+        k3[i] = f_stage[i] + h * D3 * ft[i] + (C31 * k1[i] + C32 * k2[i]) / h
+    _lu_solve(w, piv, k3)
+
+    for i in range(n):
+        y_stage[i] = y[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
+    margin, c_min = _stage(y_stage, t + C4 * h, C4, gains, ctrl, p, ref, load, u_max, layer, valve,
+                           f_stage, margin, c_min)
+    for i in range(n):
+        k4[i] = f_stage[i] + h * D4 * ft[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h
+    _lu_solve(w, piv, k4)
+
+    # stages 5 and 6 share the time t + h (and one evaluation of the reference)
+    r, r1, r2, r3 = reference_at(t_end, ref)
+    for i in range(n):
+        y_new[i] = y[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
+    closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage, layer, valve)
+    for i in range(n):
+        k5[i] = f_stage[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
+    _lu_solve(w, piv, k5)
+
+    for i in range(n):
+        y_new[i] += k5[i]
+    closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage, layer, valve)
+    for i in range(n):
+        err[i] = f_stage[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
+    _lu_solve(w, piv, err)
+
+    norm = 0.0
+    for i in range(n):
+        y_new[i] += err[i]  # stiffly accurate: the embedded error is the last correction
+        if not math.isfinite(y_new[i]):
+            return math.inf, margin, c_min
+        scale = atol[i] + rtol * max(abs(y[i]), abs(y_new[i]))
+        norm += (err[i] / scale) ** 2
+    norm = math.sqrt(norm / n)
+    return (norm if math.isfinite(norm) else math.inf), margin, c_min
+
+
 @njit(cache=True)
 def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples, breakpoints,
               rtol, atol, h_max, max_steps, position_limit, samples_out):
@@ -110,7 +260,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
     h_max : float
         Largest step, s.
     max_steps : int
-        Step budget (accepted plus rejected); exceeding it ends the run as STEP_LIMIT.
+        Step budget (all attempts); exceeding it ends the run as STEP_LIMIT.
     position_limit : float
         |x1| beyond this, cm, counts as divergence.
     samples_out : ndarray
@@ -126,182 +276,158 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         Steps attempted.
     """
     n = N_STATES
+    phi = ctrl[2]
     n_samples = int(round(duration / sample_time))
     store = samples_out.shape[0] >= n_samples
     y = np.zeros(n)
     y_new = np.empty(n)
-    y_stage = np.empty(n)
     f0 = np.empty(n)
     f1 = np.empty(n)
-    f_stage = np.empty(n)
     ft = np.empty(n)
     jac = np.empty((n, n))
     w = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    k5 = np.empty(n)
-    err = np.empty(n)
-    dy = np.empty(n)
+    work = np.empty((8, n))
 
     t = 0.0
-    closed_loop_rhs(t, y, gains, ctrl, p, ref, load, u_max, f0)
-    sse = 0.0
+    r, r1, r2, r3 = reference_at(t, ref)
+    u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0)
     if store:
         for i in range(n):
             samples_out[0, i] = y[i]
-    sse += (y[0] - r_samples[0]) ** 2
+    sse = (y[0] - r_samples[0]) ** 2
     next_sample = 1
 
     n_steps = 0
-    h = min(1e-5, h_max)
+    h = min(H_START, h_max)
+    have_prev = False
+    h_prev = err_prev = 1.0
+    norm = 0.0
+    pending = False  # the last step ended just before a switching point
+    next_layer = next_valve = FREE
     n_bp = breakpoints.shape[0]
     segment = 0
-    # index of the next breakpoint strictly after t
     while segment < n_bp and breakpoints[segment] <= t:
         segment += 1
 
     while t < duration and next_sample < n_samples:
-        t_stop = breakpoints[segment] if segment < n_bp else duration
-        if t_stop > duration:
-            t_stop = duration
-        last = False
-        if t + h >= t_stop - 1e-12 * max(1.0, t_stop):
-            h = t_stop - t
-            last = True
-
-        # Jacobian by forward differences, and the time derivative for the non-autonomous terms.
-        for j in range(n):
-            saved = y[j]
-            delta = _SQRT_EPS * max(abs(saved), _FD_FLOOR[j])
-            y[j] = saved + delta
-            closed_loop_rhs(t, y, gains, ctrl, p, ref, load, u_max, f_stage)
-            y[j] = saved
-            for i in range(n):
-                jac[i, j] = (f_stage[i] - f0[i]) / delta
-        dt = _SQRT_EPS * max(t, 1e-3)
-        closed_loop_rhs(t + dt, y, gains, ctrl, p, ref, load, u_max, f_stage)
-        for i in range(n):
-            ft[i] = (f_stage[i] - f0[i]) / dt
-
+        t_stop = min(breakpoints[segment] if segment < n_bp else duration, duration)
+        # the branches held for this step: the ones the state is on or, when the last step
+        # ended just before a switching point, the ones past it; f0 is their right-hand side
+        if pending:
+            layer, valve = next_layer, next_valve
+            r, r1, r2, r3 = reference_at(t, ref)
+            u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0,
+                                                       layer, valve)
+        else:
+            layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
+        pending = False
+        margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
+        _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
+        secants = 0
+        shortened = False
         while True:
+            last = t + h >= t_stop - 1e-12 * max(1.0, t_stop)
+            if last:
+                h = t_stop - t
             n_steps += 1
             if n_steps > max_steps:
                 return math.inf, STEP_LIMIT, n_steps
             if h < 1e-14 * max(1.0, t):
                 return math.inf, STEP_UNDERFLOW, n_steps
-            inv_gh = 1.0 / (GAMMA * h)
-            for i in range(n):
-                for j in range(n):
-                    w[i, j] = -jac[i, j]
-                w[i, i] += inv_gh
-            if not _lu_factor(w, piv):
-                return math.inf, DIVERGED, n_steps
-
-            for i in range(n):
-                k1[i] = f0[i] + h * D1 * ft[i]
-            _lu_solve(w, piv, k1)
-
-            for i in range(n):
-                y_stage[i] = y[i] + A21 * k1[i]
-            closed_loop_rhs(t + C2 * h, y_stage, gains, ctrl, p, ref, load, u_max, f_stage)
-            for i in range(n):
-                k2[i] = f_stage[i] + h * D2 * ft[i] + C21 * k1[i] / h
-            _lu_solve(w, piv, k2)
-
-            for i in range(n):
-                y_stage[i] = y[i] + A31 * k1[i] + A32 * k2[i]
-            closed_loop_rhs(t + C3 * h, y_stage, gains, ctrl, p, ref, load, u_max, f_stage)
-            for i in range(n):
-                k3[i] = f_stage[i] + h * D3 * ft[i] + (C31 * k1[i] + C32 * k2[i]) / h
-            _lu_solve(w, piv, k3)
-
-            for i in range(n):
-                y_stage[i] = y[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
-            closed_loop_rhs(t + C4 * h, y_stage, gains, ctrl, p, ref, load, u_max, f_stage)
-            for i in range(n):
-                k4[i] = f_stage[i] + h * D4 * ft[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h
-            _lu_solve(w, piv, k4)
-
-            for i in range(n):
-                dy[i] = A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-                y_stage[i] = y[i] + dy[i]
-            closed_loop_rhs(t + h, y_stage, gains, ctrl, p, ref, load, u_max, f_stage)
-            for i in range(n):
-                k5[i] = f_stage[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
-            _lu_solve(w, piv, k5)
-
-            for i in range(n):
-                dy[i] += k5[i]
-                y_stage[i] = y[i] + dy[i]
-            closed_loop_rhs(t + h, y_stage, gains, ctrl, p, ref, load, u_max, f_stage)
-            for i in range(n):
-                err[i] = f_stage[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
-            _lu_solve(w, piv, err)
-
-            norm = 0.0
-            finite = True
-            for i in range(n):
-                y_new[i] = y[i] + dy[i] + err[i]
-                if not math.isfinite(y_new[i]):
-                    finite = False
-                scale = atol[i] + rtol * max(abs(y[i]), abs(y_new[i]))
-                norm += (err[i] / scale) ** 2
-            norm = math.sqrt(norm / n)
-            if not finite or not math.isfinite(norm):
-                # a non-finite trial step is rejected like a large error; divergence shows up as
-                # the step shrinking to underflow or the position passing its limit.
-                h *= 0.1
-                last = False
+            # at a breakpoint, the reference's limit from the left (its third derivative jumps)
+            t_end = t_stop * (1.0 - _EPS) if last else t + h
+            norm, stage_margin, stage_c = _rodas_step(t, h, t_end, y, f0, jac, ft, gains, ctrl, p, ref, load,
+                                                      u_max, layer, valve, rtol, atol, w, piv, work, y_new)
+            if not norm <= 1.0:
+                # new step h / fac, fac in [1/FAC_GROW, 1/FAC_SHRINK], Hairer and Wanner's RODAS;
+                # a non-finite step shrinks tenfold
+                h /= max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.25 / SAFETY)) if norm < math.inf else 10.0
+                shortened = True
                 continue
-            if norm <= 1.0:
-                break
-            h *= max(0.2, 0.9 * norm ** -0.25)
-            last = False
+            r, r1, r2, r3 = reference_at(t_end, ref)
+            u_end, S_end = closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f1,
+                                                        layer, valve)
+            margin_end = _margin(S_end, u_end, phi, u_max, layer, valve)
+            if margin_end > 0.0 and stage_margin > 0.0:
+                break  # stays on its branches (always, on the free ones): accepted
+            secants += 1
+            shortened = True
+            # secant estimate of the first switching point, from the end or an inner stage
+            c_hit, margin_hit = (1.0, margin_end) if margin_end <= 0.0 else (stage_c, stage_margin)
+            theta = c_hit * margin_start / (margin_start - margin_hit) if margin_start > 0.0 else -1.0
+            if secants > MAX_SECANTS or theta < 0.0:
+                # give up holding the branches: step over the kinks under error control
+                layer = valve = FREE
+            elif theta >= SWITCH_AT_START:
+                h *= SECANT_TARGET * theta  # same start and branches: same Jacobian
+                # the branches past the switching point, for the step after this one
+                next_layer = branch_of(S_end, phi) if limiter_margin(S_end, phi, layer) <= 0.0 else layer
+                next_valve = branch_of(u_end, u_max) if limiter_margin(u_end, u_max, valve) <= 0.0 else valve
+                continue
+            else:
+                # the switching point is at the start of the step: hold the branches past it
+                if limiter_margin(S_end, phi, layer) <= 0.0:
+                    layer = branch_of(S_end, phi)
+                if limiter_margin(u_end, u_max, valve) <= 0.0:
+                    valve = branch_of(u_end, u_max)
+            r, r1, r2, r3 = reference_at(t, ref)
+            u0, S0 = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0,
+                                                  layer, valve)
+            margin_start = _margin(S0, u0, phi, u_max, layer, valve)
+            _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
 
-        t_new = t_stop if last else t + h
-        closed_loop_rhs(t_new, y_new, gains, ctrl, p, ref, load, u_max, f1)
         if abs(y_new[0]) > position_limit:
             return math.inf, DIVERGED, n_steps
+        if secants > 0 and layer != FREE and theta >= SWITCH_AT_START:
+            # ended just before a switching point: the next step holds the branches past it
+            pending = True
+        # the derivative at the new point, on the branches it is on
+        r, r1, r2, r3 = reference_at(t_end, ref)
+        u_demand, S = closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f1)
 
+        t_new = t_stop if last else t + h
         # Samples in (t, t_new]: cubic Hermite between (y, f0) and (y_new, f1).
         h_step = t_new - t
         while next_sample < n_samples:
             ts = next_sample * sample_time
             if ts > t_new + 1e-12 * max(1.0, t_new):
                 break
-            theta = (ts - t) / h_step
-            if theta > 1.0:
-                theta = 1.0
-            x1 = _hermite(theta, h_step, y[0], y_new[0], f0[0], f1[0])
+            theta_s = min(1.0, (ts - t) / h_step)
+            x1 = _hermite(theta_s, h_step, y[0], y_new[0], f0[0], f1[0])
             if store:
                 samples_out[next_sample, 0] = x1
                 for i in range(1, n):
-                    samples_out[next_sample, i] = _hermite(theta, h_step, y[i], y_new[i], f0[i], f1[i])
+                    samples_out[next_sample, i] = _hermite(theta_s, h_step, y[i], y_new[i], f0[i], f1[i])
             e = x1 - r_samples[next_sample]
             sse += e * e
             next_sample += 1
 
+        # next step size: Gustafsson's predictive controller from the last accepted step, no
+        # growth right after a rejection or a shortening
+        fac = max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.25 / SAFETY))
+        if have_prev:
+            fac_pred = (h_prev / h_step) * (norm * norm / err_prev) ** 0.25 / SAFETY
+            fac = max(fac, max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, fac_pred)))
+        have_prev = True
+        h_prev = h_step
+        err_prev = max(1e-2, norm)
+        h_next = h_step / fac
+        if shortened:
+            h_next = min(h_next, h_step)
         for i in range(n):
             y[i] = y_new[i]
             f0[i] = f1[i]
         t = t_new
+        h = min(h_next, h_max)
         if last:
             segment += 1
-        growth = 6.0 if norm == 0.0 else min(6.0, max(0.2, 0.9 * norm ** -0.25))
-        h = min(h_step * growth, h_max)
-        if last:
-            # the reference's third derivative jumps at a breakpoint: restart with a small step.
-            h = min(h, 1e-4)
+            # the next segment starts from the derivative with the new edge's jerk, and small
+            r, r1, r2, r3 = reference_at(t, ref)
+            u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0)
+            h = min(h, H_RESTART)
+            have_prev = False
 
     if not math.isfinite(sse):
         return math.inf, DIVERGED, n_steps
     return sse, OK, n_steps
-
-
-@njit(cache=True, inline="always")
-def _hermite(theta, h, y0, y1, f0, f1):
-    return ((1.0 - theta) * y0 + theta * y1
-            + theta * (theta - 1.0) * ((1.0 - 2.0 * theta) * (y1 - y0) + (theta - 1.0) * h * f0 + theta * h * f1))

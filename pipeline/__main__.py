@@ -6,6 +6,7 @@ so a bad override stops everything before any job starts.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import sys
@@ -22,7 +23,7 @@ from .config import register_schemas
 USAGE = """usage:
   python -m pipeline run [-m] [KEY=VALUE ...]          tune controller gains (Hydra overrides)
   python -m pipeline evaluate 'gains=[c1,c2,Q,K]' [KEY=VALUE ...]   simulate one gain set
-  python -m pipeline tables DIR... [--out outputs/tables]    Tables II/III from job results
+  python -m pipeline tables DIR... [--out outputs/tables] [--metrics FILE.json]   Tables II/III
   python -m pipeline figures DIR... [--out outputs/figures]  Figures 2-4, convergence, heat maps
   python -m pipeline run --help                         every config key and group
 """
@@ -36,11 +37,7 @@ def run_app(cfg: DictConfig) -> dict:
     """Hydra entry point of one tuning job; the work is in :func:`pipeline.job.run_job`."""
     from .job import run_job
 
-    result = run_job(cfg, HydraConfig.get().runtime.output_dir)
-    line = sweep.progress_line()
-    if line:
-        log.info(line)
-    return result
+    return run_job(cfg, HydraConfig.get().runtime.output_dir)
 
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
@@ -48,7 +45,11 @@ def evaluate_app(cfg: DictConfig) -> dict:
     """Hydra entry point of ``evaluate``; prints the metrics JSON as the last stdout line."""
     from .evaluate import evaluate, print_metrics
 
-    metrics = evaluate(cfg, HydraConfig.get().runtime.output_dir)
+    try:
+        metrics = evaluate(cfg, HydraConfig.get().runtime.output_dir)
+    except ValueError as exc:  # a bad value the up-front validation could not see
+        print(f"error: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
     print_metrics(metrics)
     return metrics
 
@@ -80,16 +81,19 @@ def _launch(app, command: str, args: list[str]) -> int:
         os.environ[sweep.PLAN_ENV] = str(sweep.write_plan(p))
     started = time.perf_counter()
     sys.argv = [f"python -m pipeline {command}", *args]
+    app_status = 0
+    monitor = sweep.ProgressMonitor(p) if p.multirun else contextlib.nullcontext()
     try:
-        app()
+        with monitor:
+            app()
     except SystemExit as exc:
         if exc.code not in (0, None):
-            return int(exc.code) if isinstance(exc.code, int) else 1
+            app_status = int(exc.code) if isinstance(exc.code, int) else 1
     if command == "evaluate":
-        return 0
+        return app_status
     summary, status = sweep.summarise(p, time.perf_counter() - started)
-    print(summary, file=sys.stderr if status else sys.stdout, flush=True)
-    return status
+    print(summary, file=sys.stderr if status or app_status else sys.stdout, flush=True)
+    return max(status, 1 if app_status else 0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -107,7 +111,14 @@ def main(argv: list[str] | None = None) -> int:
         from . import tables
 
         dirs, out = _split_out(rest, "outputs/tables")
-        return tables.main([Path(d) for d in dirs], out)
+        metrics = None
+        if "--metrics" in dirs:
+            i = dirs.index("--metrics")
+            if i + 1 >= len(dirs):
+                print("error: --metrics needs a file path", file=sys.stderr)
+                return 2
+            metrics, dirs = dirs[i + 1], dirs[:i] + dirs[i + 2:]
+        return tables.main([Path(d) for d in dirs], out, metrics)
     if command == "figures":
         from . import figures
 

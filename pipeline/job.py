@@ -16,13 +16,24 @@ from eha.optim import minimize
 from .config import algo_options, build_controller, build_scenario, config_hash, job_config
 from .io import atomic_path, atomic_write_json
 from .recording import JobRecorder
-from .results import is_up_to_date, load_result
+from .results import JOB_FILES, is_up_to_date, load_result
 
 log = logging.getLogger(__name__)
 
 
 class AllDiverged(RuntimeError):
     """Every evaluated gain set diverged: there is no best run to report."""
+
+
+def clean_stale_temps(job_dir: Path) -> list[Path]:
+    """Remove the ``.<name>.*.tmp`` files that :func:`pipeline.io.atomic_path` leaves behind
+    when a job is killed mid-write; returns what was removed."""
+    removed = []
+    for path in sorted(job_dir.glob(".*.tmp")):
+        if path.is_file():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
 
 
 def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest: str) -> dict[str, Any]:
@@ -58,6 +69,10 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
     """
     job_dir = Path(job_dir)
     job_dir.mkdir(parents=True, exist_ok=True)
+    removed = clean_stale_temps(job_dir)
+    if removed:
+        log.info("removed %d stale temporary file(s) of an interrupted run: %s", len(removed),
+                 ", ".join(p.name for p in removed))
     scenario = build_scenario(cfg)
     controller = build_controller(cfg)
     digest = config_hash(cfg)
@@ -67,13 +82,20 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
         assert result is not None
         return result | {"skipped": True}
 
+    # An old result of another config (or a forced rerun) goes first, so that the folder never
+    # pairs a result.json with the recording or trajectory of a different run.
+    for name in JOB_FILES:
+        (job_dir / name).unlink(missing_ok=True)
     result = _base_result(cfg, controller, digest)
     started = time.perf_counter()
     try:
         result |= _tune(cfg, scenario, controller, job_dir)
         result["status"], result["error"] = "ok", None
     except (Exception, MemoryError) as exc:  # noqa: BLE001 - recorded, the sweep goes on
-        log.exception("job failed")
+        if isinstance(exc, AllDiverged):
+            log.error("job failed: %s", exc)
+        else:
+            log.exception("job failed")
         result |= {"status": "failed", "error": f"{type(exc).__name__}: {exc}",
                    "best_gains": None, "best_sse": None, "metrics": None,
                    "history": result.get("history", []), "evaluations": 0, "diverged_evaluations": 0}

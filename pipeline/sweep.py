@@ -9,6 +9,9 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,8 +20,10 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from omegaconf import OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from .config import config_hash, register_schemas, validate
+from .io import atomic_write_text
 from .results import is_up_to_date, load_result
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
@@ -57,10 +62,17 @@ def _compose(config_name: str, overrides: list[str]):
 
 
 def _expand(overrides: list[str]) -> list[list[str]]:
-    """Every combination of the sweep overrides, as Hydra's basic sweeper forms them."""
+    """Every combination of the sweep overrides, as Hydra's basic sweeper forms them.
+
+    A key given twice (a preset's ``hydra.sweeper.params`` and then the command line) keeps
+    its last value, as in Hydra.
+    """
     parsed = OverridesParser.create().parse_overrides(overrides)
-    axes = []
+    last = {}
     for override in parsed:
+        last[override.get_key_element()] = override
+    axes = []
+    for override in last.values():
         key = override.get_key_element()
         if override.is_sweep_override():
             axes.append([f"{key}={value}" for value in override.sweep_string_iterator()])
@@ -84,6 +96,7 @@ def plan(command: str, args: list[str]) -> Plan:
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
         fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
+        current = fixed
         base = _compose(config_name, fixed)
         multirun = multirun or str(base.hydra.mode) == "RunMode.MULTIRUN"
         if not multirun and len(fixed) != len(overrides):
@@ -93,6 +106,7 @@ def plan(command: str, args: list[str]) -> Plan:
         preset = [f"{k}={v}" for k, v in sweep_params.items()] if multirun else []
         jobs = []
         for combo in _expand(preset + overrides) if multirun else [overrides]:
+            current = combo
             cfg = _compose(config_name, combo)
             validate(cfg, command=command)
             if multirun:
@@ -105,7 +119,7 @@ def plan(command: str, args: list[str]) -> Plan:
     except PlanError:
         raise
     except Exception as exc:  # noqa: BLE001 - Hydra and OmegaConf errors become one clear message
-        raise PlanError(_clean_message(exc)) from exc
+        raise PlanError(_clean_message(exc, config_name, locals().get("current"))) from exc
     dirs = [job.job_dir for job in jobs]
     if len(set(dirs)) != len(dirs):
         raise PlanError("two jobs of this sweep would share a folder; vary a key that names the folder")
@@ -113,7 +127,53 @@ def plan(command: str, args: list[str]) -> Plan:
     return Plan(command, multirun, tuple(jobs), root)
 
 
-def _clean_message(exc: Exception) -> str:
+_TYPE_WORDS = {"Integer": "an integer", "Float": "a number", "Boolean": "true or false",
+               "String": "a string"}
+
+
+def _valid_keys(config_name: str, parent: str, overrides: list[str]) -> list[str] | None:
+    """The keys a config node accepts (for a message); None if it can't be found."""
+    try:
+        node = _compose(config_name, overrides)
+        for part in [p for p in parent.split(".") if p]:
+            node = node[part]
+        return sorted(str(k) for k in node.keys() if str(k) != "hydra" or parent)
+    except Exception:  # noqa: BLE001 - only decorates an error message
+        return None
+
+
+def _clean_message(exc: Exception, config_name: str = "config", overrides: list[str] | None = None) -> str:
+    """One readable line naming the key and what it accepts, for Hydra and OmegaConf errors."""
+    missing = getattr(exc, "missing_cfg_file", None)
+    options = getattr(exc, "options", None)
+    if missing and options is not None and "/" in str(missing):
+        group, value = str(missing).rsplit("/", 1)
+        valid = sorted(o for o in options if not str(o).startswith("base_"))
+        return f"{group} must be one of {valid}, got {value!r}"
+    inner = exc.__cause__ if isinstance(exc.__cause__, OmegaConfBaseException) else exc
+    full_key = getattr(inner, "full_key", None)
+    if isinstance(inner, OmegaConfBaseException) and full_key:
+        msg = str(getattr(inner, "msg", "") or inner).strip()
+        if isinstance(inner, (ConfigAttributeError, ConfigKeyError)):
+            parent = full_key.rsplit(".", 1)[0] if "." in full_key else ""
+            others = [o for o in overrides or [] if not o.lstrip("+~").startswith(full_key)]
+            keys = _valid_keys(config_name, parent, others)
+            where = f"{parent}" if parent else "the top level"
+            return (f"{full_key} is not a config key" +
+                    (f"; valid keys at {where}: {keys}" if keys is not None else f": {msg.splitlines()[0]}"))
+        if isinstance(inner, ValidationError):
+            value = re.search(r"^Value '(.*?)' of type", msg)
+            kind = re.search(r"could not be converted to (\w+)", msg)
+            if kind:
+                want = _TYPE_WORDS.get(kind.group(1), kind.group(1))
+                got = f", got {value.group(1)!r}" if value else ""
+                return f"{full_key} must be {want}{got}"
+            if "is not a valid bool" in msg:
+                got = re.search(r"Value '(.*?)' is not", msg)
+                return f"{full_key} must be true or false" + (f", got {got.group(1)!r}" if got else "")
+            if "is not a ListConfig" in msg:
+                return f"{full_key} must be a list of numbers, e.g. {full_key}=[1.0,2.0]"
+        return f"{full_key}: {msg.splitlines()[0]}"
     text = str(exc).strip()
     cause = exc.__cause__
     if cause is not None and str(cause).strip() and str(cause).strip() not in text:
@@ -122,14 +182,44 @@ def _clean_message(exc: Exception) -> str:
 
 
 def write_plan(p: Plan) -> Path:
-    """Record the sweep's job folders for the jobs' progress lines; returns the file."""
+    """Record the sweep's job folders and config hashes for progress lines; returns the file."""
     p.root.mkdir(parents=True, exist_ok=True)
     path = p.root / PLAN_FILE
-    payload = {"started": time.time(), "jobs": [str(job.job_dir) for job in p.jobs]}
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload))
-    os.replace(tmp, path)
+    payload = {"started": time.time(), "pid": os.getpid(),
+               "jobs": [{"dir": str(job.job_dir), "config_hash": job.config_hash,
+                         "up_to_date": job.up_to_date} for job in p.jobs]}
+    atomic_write_text(path, json.dumps(payload))
     return path
+
+
+def _job_state(job_dir: Path, digest: str, up_to_date: bool, since: float) -> str:
+    """'ok', 'failed', or 'pending' of one job of a sweep that started at ``since`` (epoch s).
+
+    A job to (re)compute is done once it wrote a result of its config hash after ``since``;
+    an up-to-date job is done from the start.
+    """
+    path = Path(job_dir) / "result.json"
+    result = load_result(path)
+    if result is None or result.get("config_hash") != digest:
+        return "pending"
+    if not up_to_date:
+        try:
+            if path.stat().st_mtime < since - 1.0:
+                return "pending"
+        except OSError:
+            return "pending"
+    return "ok" if result.get("status") == "ok" else "failed"
+
+
+def count_done(jobs: list[tuple[Path, str, bool]], since: float) -> tuple[int, int]:
+    """(finished jobs, of which failed) among ``(job_dir, config_hash, up_to_date)`` triples."""
+    states = [_job_state(d, h, u, since) for d, h, u in jobs]
+    return sum(s != "pending" for s in states), states.count("failed")
+
+
+def format_progress(done: int, failed: int, total: int, elapsed: float) -> str:
+    tail = f" ({failed} failed)" if failed else ""
+    return f"sweep progress: {done}/{total} jobs done{tail}, elapsed {elapsed:.1f} s"
 
 
 def progress_line() -> str | None:
@@ -139,28 +229,78 @@ def progress_line() -> str | None:
         return None
     try:
         payload = json.loads(Path(plan_path).read_text())
-    except (OSError, ValueError):
+        jobs = [(Path(j["dir"]), j["config_hash"], bool(j["up_to_date"])) for j in payload["jobs"]]
+        started = float(payload["started"])
+    except (OSError, ValueError, KeyError, TypeError):
         return None
-    jobs = payload["jobs"]
-    done = sum(load_result(Path(d) / "result.json") is not None for d in jobs)
-    return f"sweep progress: {done}/{len(jobs)} jobs done, elapsed {time.time() - payload['started']:.1f} s"
+    done, failed = count_done(jobs, started)
+    return format_progress(done, failed, len(jobs), time.time() - started)
+
+
+class ProgressMonitor:
+    """Print the sweep's 'k/N jobs done' line whenever it changes, whatever the launcher.
+
+    Polls the planned job folders from a daemon thread of the launching process, so the line
+    appears with the basic, joblib and submitit launchers alike (the jobs' own logs may live
+    elsewhere, e.g. in ``.submitit/`` folders).
+    """
+
+    def __init__(self, p: Plan, stream=None, interval: float = 1.0) -> None:
+        self._jobs = [(job.job_dir, job.config_hash, job.up_to_date) for job in p.jobs]
+        self._stream = stream if stream is not None else sys.stderr
+        self._interval = interval
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="sweep-progress", daemon=True)
+        self._started = time.perf_counter()
+        self._since = time.time()
+        self._last: tuple[int, int] | None = None
+
+    def __enter__(self) -> "ProgressMonitor":
+        self._since = time.time()
+        self._last = count_done(self._jobs, self._since)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._report()
+
+    def _report(self) -> None:
+        now = count_done(self._jobs, self._since)
+        if now != self._last:
+            self._last = now
+            print(format_progress(*now, len(self._jobs), time.perf_counter() - self._started),
+                  file=self._stream, flush=True)
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._interval):
+            try:
+                self._report()
+            except Exception:  # noqa: BLE001 - progress must never break a sweep
+                pass
 
 
 def summarise(p: Plan, elapsed: float) -> tuple[str, int]:
-    """A closing summary of the sweep and the exit status (1 if any job failed or is missing)."""
+    """A closing summary of the sweep and the exit status (1 if any job failed or is missing).
+
+    A job counts as done only if its ``result.json`` is valid and of this job's config hash.
+    """
     ok = failed = missing = 0
     failures = []
     for job in p.jobs:
         result = load_result(job.job_dir / "result.json")
-        if result is None:
+        if result is None or result.get("config_hash") != job.config_hash:
             missing += 1
-            failures.append(f"  missing: {job.job_dir}")
+            failures.append(f"  missing: {job.job_dir}" + ("" if result is None else " (stale result of another config)"))
         elif result["status"] != "ok":
             failed += 1
             failures.append(f"  failed: {job.job_dir}: {result.get('error')}")
         else:
             ok += 1
-    lines = [f"{len(p.jobs)} jobs in {p.root}: {ok} ok ({p.skipped} skipped as up to date, "
-             f"{ok - p.skipped if ok >= p.skipped else 0} computed), {failed} failed, {missing} missing; "
-             f"elapsed {elapsed:.1f} s", *failures]
+    computed = max(ok + failed - p.skipped, 0)
+    lines = [f"{len(p.jobs)} jobs in {p.root}: {ok} ok, {failed} failed, {missing} missing "
+             f"({p.skipped} skipped as up to date, {computed} computed); elapsed {elapsed:.1f} s", *failures]
+    if failed or missing:
+        lines.append(f"sweep incomplete: {failed} failed and {missing} missing of {len(p.jobs)} jobs")
     return "\n".join(lines), int(failed + missing > 0)

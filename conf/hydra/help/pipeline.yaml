@@ -13,7 +13,9 @@ footer: |
   controller.phi, algo.variant=paper|reference_code, algo.options.<name>=value, plant.u_max=null,
   reference.amplitude / period / omega.
   Sweeps: -m algo=pso,gsa,psogsa particles=5,15,25 seed=range(0,5); launcher:
-  hydra/launcher=joblib (default, 2 workers: hydra.launcher.n_jobs=2) or hydra/launcher=basic.
+  hydra/launcher=pipeline_joblib (default: joblib, 2 workers; hydra.launcher.n_jobs=N),
+  hydra/launcher=basic (sequential), or on a cluster hydra/launcher=submitit_slurm
+  (pip install .[cluster]; hydra.launcher.partition=..., hydra.launcher.timeout_min=...).
 template: |
   ${hydra.help.header}
 

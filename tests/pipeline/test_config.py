@@ -1,0 +1,151 @@
+"""Config composition, validation messages, config hashes and result trust, in process (fast)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from pipeline import sweep
+from pipeline.config import config_hash
+from pipeline.job import clean_stale_temps
+from pipeline.results import is_up_to_date, load_result
+
+
+@pytest.fixture(autouse=True)
+def _in_tmp(tmp_path, monkeypatch):
+    # Hydra's run/sweep dirs are relative: plan() must not create anything anyway.
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "needles"),
+    [
+        (["algo=foo"], ["algo must be one of", "'gsa'", "'pso'", "'psogsa'", "'foo'"]),
+        (["controller=foo"], ["controller must be one of", "'csmc'", "'msmc'"]),
+        (["particles=0"], ["particles", ">= 1", "0"]),
+        (["iterations=-3"], ["iterations", ">= 1"]),
+        (["particles=abc"], ["particles must be an integer", "'abc'"]),
+        (["disturbance=heavy"], ["disturbance must be a number", "'heavy'"]),
+        (["controller.bounds.c1=[10,1]"], ["controller.bounds.c1", "lower bound 10.0", "upper bound 1.0"]),
+        (["controller.bounds.Q=[0,abc]"], ["controller.bounds.Q[1] must be a number"]),
+        (["algo=pso", "algo.options.G0=1"], ["algo.options.G0 is not a config key", "w_start", "velocity_clamp"]),
+        (["partciles=5"], ["partciles is not a config key", "particles"]),
+        (["force=maybe"], ["force must be true or false"]),
+        (["duration=-1"], ["duration", "> 0"]),
+        (["hydra/launcher=nope"], ["hydra/launcher must be one of", "submitit_local", "basic"]),
+    ],
+)
+def test_bad_overrides_name_key_and_choices(overrides, needles, tmp_path):
+    with pytest.raises(sweep.PlanError) as info:
+        sweep.plan("run", ["-m", "algo=pso,gsa", *overrides] if "algo=" not in " ".join(overrides)
+                   else ["-m", "seed=0,1", *overrides])
+    message = str(info.value)
+    for needle in needles:
+        assert needle in message, message
+    assert "Traceback" not in message and "Config search path" not in message
+    assert not (tmp_path / "outputs").exists()
+
+
+def test_sweep_values_without_multirun_are_refused():
+    with pytest.raises(sweep.PlanError, match="need -m"):
+        sweep.plan("run", ["algo=pso,gsa"])
+
+
+def test_plan_lists_every_job_with_distinct_folders():
+    p = sweep.plan("run", ["-m", "algo=pso,gsa,psogsa", "controller=msmc,csmc", "particles=3", "name=t"])
+    assert p.multirun and len(p.jobs) == 6 and p.root == Path("outputs/t")
+    names = sorted(job.job_dir.name for job in p.jobs)
+    assert names[0] == "csmc_gsa-paper_i3_t50_F10500.0_s0"
+    assert all(job.job_dir.parent == p.root for job in p.jobs)
+    assert len({job.config_hash for job in p.jobs}) == 6
+    assert p.skipped == 0
+
+
+def test_experiment_presets_expand():
+    p = sweep.plan("run", ["experiment=table2", "seed=0"])
+    assert p.multirun and len(p.jobs) == 2 * 3 * 3
+
+
+def _cfg(*overrides):
+    return sweep._compose("config", list(overrides))
+
+
+def test_config_hash_depends_on_results_not_bookkeeping():
+    base = config_hash(_cfg())
+    assert base == config_hash(_cfg())
+    assert config_hash(_cfg("force=true")) == base
+    assert config_hash(_cfg("name=other")) == base
+    assert config_hash(_cfg("hydra.launcher.n_jobs=1")) == base
+    assert config_hash(_cfg("duration=2.0")) != base
+    assert config_hash(_cfg("seed=1")) != base
+    assert config_hash(_cfg("controller.bounds.K=[0,10]")) != base
+    assert config_hash(_cfg("algo.options.alpha=3")) != base
+    # A preset that sets particles/iterations hashes like the explicit keys.
+    assert config_hash(_cfg("budget=i5_t10")) == config_hash(_cfg("particles=5", "iterations=10"))
+
+
+def test_evaluate_gains_are_checked():
+    for gains, needle in (("[1,2,3]", "gains must be 4 finite numbers"),
+                          ("[1,2,3,nan]", "gains must be 4 finite numbers"),
+                          ("[1,2,3,x]", "gains[3] must be a number")):
+        with pytest.raises(sweep.PlanError) as info:
+            sweep.plan("evaluate", [f"gains={gains}"])
+        assert needle in str(info.value)
+    with pytest.raises(sweep.PlanError, match="gains is required"):
+        sweep.plan("evaluate", [])
+
+
+def _write_result(job_dir: Path, digest: str, status: str = "ok", **extra) -> Path:
+    job_dir.mkdir(parents=True, exist_ok=True)
+    from pipeline.results import JOB_FILES, REQUIRED_KEYS
+
+    data = {key: None for key in REQUIRED_KEYS} | {"config_hash": digest, "status": status} | extra
+    for name in JOB_FILES:
+        (job_dir / name).write_bytes(b"x")
+    path = job_dir / "result.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_up_to_date_needs_valid_complete_result_of_same_hash(tmp_path):
+    job = tmp_path / "job"
+    path = _write_result(job, "abc")
+    assert is_up_to_date(job, "abc")
+    assert not is_up_to_date(job, "other")
+    text = path.read_text()
+    path.write_text(text[: len(text) // 2])  # truncated
+    assert load_result(path) is None and not is_up_to_date(job, "abc")
+    path.write_text("[1, 2, 3]")  # valid JSON, not a result
+    assert not is_up_to_date(job, "abc")
+    path.write_text(json.dumps({"config_hash": "abc", "status": "ok"}))  # keys missing
+    assert not is_up_to_date(job, "abc")
+    _write_result(job, "abc", status="failed")
+    assert not is_up_to_date(job, "abc")  # failed jobs are retried
+    _write_result(job, "abc")
+    (job / "recording.rrd").unlink()
+    assert not is_up_to_date(job, "abc")
+
+
+def test_clean_stale_temps_removes_only_atomic_leftovers(tmp_path):
+    for name in (".result.json.abc123.tmp", ".recording.rrd.x.tmp", "result.json", "keep.tmp"):
+        (tmp_path / name).write_text("x")
+    (tmp_path / ".hydra").mkdir()
+    removed = {p.name for p in clean_stale_temps(tmp_path)}
+    assert removed == {".result.json.abc123.tmp", ".recording.rrd.x.tmp"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".hydra", "keep.tmp", "result.json"]
+
+
+def test_progress_and_summary_count_only_this_configs_results(tmp_path):
+    p = sweep.plan("run", ["-m", "algo=pso,gsa", "name=prog"])
+    pso, gsa = p.jobs
+    _write_result(pso.job_dir, pso.config_hash)
+    _write_result(gsa.job_dir, "stale-hash")
+    done, failed = sweep.count_done([(j.job_dir, j.config_hash, False) for j in p.jobs], since=0.0)
+    assert (done, failed) == (1, 0)
+    summary, status = sweep.summarise(p, 1.0)
+    assert status == 1 and "1 ok, 0 failed, 1 missing" in summary and "stale result" in summary
+    _write_result(gsa.job_dir, gsa.config_hash, status="failed", error="boom")
+    summary, status = sweep.summarise(p, 1.0)
+    assert status == 1 and "1 failed" in summary and "boom" in summary

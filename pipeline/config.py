@@ -62,11 +62,22 @@ class ReferenceConf:
 
 
 @dataclass
+class SolverConf:
+    """Integrator tolerances (eha.SolverSettings); tighten rtol for poorly damped gains."""
+
+    rtol: float = 1e-5
+    atol: list[float] = field(default_factory=lambda: [1e-7, 1e-6, 1e-3, 1e-9])
+    h_max: float = 0.05
+    max_steps: int = 200_000
+
+
+@dataclass
 class PipelineConf:
     plant: PlantConf = MISSING
     controller: ControllerConf = MISSING
     algo: AlgoConf = MISSING
     reference: ReferenceConf = MISSING
+    solver: SolverConf = field(default_factory=SolverConf)
     name: str = "default"
     disturbance: float = 10500.0
     duration: float = 8.0
@@ -110,8 +121,11 @@ def build_scenario(cfg: DictConfig) -> eha.Scenario:
         reference = eha.FilteredStep(ref_cfg.amplitude, ref_cfg.time, ref_cfg.omega)
     else:
         reference = eha.Sine(ref_cfg.amplitude, ref_cfg.period)
+    sol = cfg.solver
+    solver = eha.SolverSettings(rtol=float(sol.rtol), atol=tuple(float(a) for a in sol.atol),
+                                h_max=float(sol.h_max), max_steps=int(sol.max_steps))
     return eha.Scenario(plant=plant, reference=reference, disturbance=float(cfg.disturbance),
-                        duration=float(cfg.duration), sample_time=float(cfg.sample_time))
+                        duration=float(cfg.duration), sample_time=float(cfg.sample_time), solver=solver)
 
 
 def build_controller(cfg: DictConfig) -> eha.SlidingModeController:

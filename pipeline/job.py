@@ -16,7 +16,7 @@ from eha.optim import minimize
 from .config import algo_options, build_controller, build_scenario, config_hash, job_config
 from .io import atomic_path, atomic_write_json
 from .recording import JobRecorder
-from .results import JOB_FILES, is_up_to_date, load_result
+from .results import is_up_to_date, load_result
 
 log = logging.getLogger(__name__)
 
@@ -82,10 +82,9 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
         assert result is not None
         return result | {"skipped": True}
 
-    # An old result of another config (or a forced rerun) goes first, so that the folder never
-    # pairs a result.json with the recording or trajectory of a different run.
-    for name in JOB_FILES:
-        (job_dir / name).unlink(missing_ok=True)
+    # An old result stays until the new one replaces it: nothing computed is lost if this run
+    # is killed. result.json is written last, and a folder counts as done only when its
+    # result.json carries this config's hash, so a half-replaced folder is recomputed.
     result = _base_result(cfg, controller, digest)
     started = time.perf_counter()
     try:

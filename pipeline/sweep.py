@@ -6,6 +6,7 @@ job's folder and config hash up front gives the skip count and the progress of a
 
 from __future__ import annotations
 
+import copy
 import itertools
 import json
 import os
@@ -15,10 +16,12 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override, OverrideType
 from omegaconf import OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
@@ -56,9 +59,36 @@ class Plan:
 
 
 def _compose(config_name: str, overrides: list[str]):
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-        return compose(config_name, overrides=overrides, return_hydra_config=True)
+    # Hydra's config search path is set up once per process (about 0.1 s each time otherwise,
+    # which a 150-job sweep would pay 150 times before starting)
+    if not GlobalHydra.instance().is_initialized():
+        initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3")
+    return compose(config_name, overrides=overrides, return_hydra_config=True)
+
+
+def _is_value_override(override: Override) -> bool:
+    """A plain ``key=value`` of a config value (not a group choice, addition or deletion)."""
+    key = override.get_key_element()
+    return (override.type == OverrideType.CHANGE and override.package is None
+            and "/" not in key and not (CONF_DIR / key).is_dir())
+
+
+def _compose_cached(config_name: str, overrides: list[str], cache: dict) -> Any:
+    """:func:`_compose`, sharing one composition between jobs that differ only in values.
+
+    Jobs of a sweep mostly differ in values (particles, iterations, seed); composing the group
+    choices once and setting the values on a copy gives the same config at a fraction of the
+    cost of Hydra's compose (about 0.1 s) per job.
+    """
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    groups = tuple(o.input_line for o in parsed if not _is_value_override(o))
+    if groups not in cache:
+        cache[groups] = _compose(config_name, list(groups))
+    cfg = copy.deepcopy(cache[groups])
+    for override in parsed:
+        if _is_value_override(override):
+            OmegaConf.update(cfg, override.get_key_element(), override.value(), merge=True)
+    return cfg
 
 
 def _expand(overrides: list[str]) -> list[list[str]]:
@@ -105,9 +135,10 @@ def plan(command: str, args: list[str]) -> Plan:
         sweep_params = OmegaConf.to_container(params, resolve=False) if params else {}
         preset = [f"{k}={v}" for k, v in sweep_params.items()] if multirun else []
         jobs = []
+        composed: dict[tuple[str, ...], Any] = {}
         for combo in _expand(preset + overrides) if multirun else [overrides]:
             current = combo
-            cfg = _compose(config_name, combo)
+            cfg = _compose_cached(config_name, combo, composed)
             validate(cfg, command=command)
             if multirun:
                 job_dir = Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
@@ -120,6 +151,8 @@ def plan(command: str, args: list[str]) -> Plan:
         raise
     except Exception as exc:  # noqa: BLE001 - Hydra and OmegaConf errors become one clear message
         raise PlanError(_clean_message(exc, config_name, locals().get("current"))) from exc
+    finally:
+        GlobalHydra.instance().clear()  # the jobs' own @hydra.main initialises it again
     dirs = [job.job_dir for job in jobs]
     if len(set(dirs)) != len(dirs):
         raise PlanError("two jobs of this sweep would share a folder; vary a key that names the folder")

@@ -7,7 +7,7 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      controller: msmc,csmc
+      controller: csmc,msmc
       algo: pso,gsa,psogsa
       disturbance: 0.0,2500.0,5000.0,7500.0,10500.0
       seed: 0,1,2

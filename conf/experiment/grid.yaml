@@ -1,12 +1,13 @@
 # @package _global_
 # The paper's full grid (covers Table II, gives Table III): particles 5..25 x iterations 10..50.
+# Largest budgets and the costlier CSMC first, so that the two workers finish together.
 name: grid
 hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      controller: msmc,csmc
-      algo: pso,gsa,psogsa
-      particles: range(5,26,5)
-      iterations: range(10,51,10)
+      controller: csmc,msmc
+      algo: pso,psogsa,gsa
+      particles: range(25,4,-5)
+      iterations: range(50,9,-10)
       seed: "0"

@@ -10,7 +10,7 @@ import math
 import numbers
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -322,18 +322,35 @@ def _readonly(a: FloatArray) -> FloatArray:
 # --------------------------------------------------------------------------
 
 
-class Swarm(Protocol):
-    """What an algorithm supplies to :func:`run`."""
+class Swarm:
+    """State every algorithm shares, and what it supplies to :func:`run`: a first population
+    (uniform in the box unless overridden) and the move from one iteration to the next."""
+
+    def __init__(
+        self,
+        low: FloatArray,
+        high: FloatArray,
+        particles: int,
+        iterations: int,
+        rng: np.random.Generator,
+        variant: str,
+        options: dict[str, float | None],
+    ) -> None:
+        self.low, self.high = low, high
+        self.n, self.iterations, self.rng = particles, iterations, rng
+        self.variant = variant
+        self.code = variant == "reference_code"
+        self.opt = options
 
     def initial_positions(self) -> FloatArray:
         """First population, shape (particles, d), inside the bounds."""
-        ...
+        return uniform_in_box(self.rng, self.low, self.high, self.n)
 
     def move(
         self, t: int, x: FloatArray, costs: FloatArray, best_x: FloatArray, best_cost: float
     ) -> FloatArray:
         """Next population from iteration ``t``'s evaluated population (inside the bounds)."""
-        ...
+        raise NotImplementedError
 
 
 def evaluate(fun: Callable[[FloatArray], ArrayLike], x: FloatArray) -> FloatArray:

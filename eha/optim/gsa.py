@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ._common import MATLAB_EPS, FloatArray, OptionSpec, gsa_masses, kbest_count, uniform_in_box
+from ._common import MATLAB_EPS, FloatArray, OptionSpec, Swarm, gsa_masses, kbest_count
 
 _COMMON = {
     "G0": OptionSpec(100.0),
@@ -82,7 +82,7 @@ def gsa_acceleration(
     return G * np.einsum("ijd,ij,ijd->id", pair_rand, weight, diff)
 
 
-class GSA:
+class GSA(Swarm):
     """GSA with Kbest elitism.
 
     Variants
@@ -119,16 +119,10 @@ class GSA:
         variant: str,
         options: dict[str, float | None],
     ) -> None:
-        self.low, self.high = low, high
-        self.n, self.iterations, self.rng = particles, iterations, rng
-        self.code = variant == "reference_code"
-        self.opt = options
+        super().__init__(low, high, particles, iterations, rng, variant, options)
         self.v = np.zeros((particles, low.size))
         self._rand = np.empty((particles, particles, low.size))
         self._work = np.empty_like(self._rand)
-
-    def initial_positions(self) -> FloatArray:
-        return uniform_in_box(self.rng, self.low, self.high, self.n)
 
     def move(
         self, t: int, x: FloatArray, costs: FloatArray, best_x: FloatArray, best_cost: float

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._common import FloatArray, OptionSpec, uniform_in_box
+from ._common import FloatArray, OptionSpec, Swarm
 
 OPTIONS: dict[str, dict[str, OptionSpec]] = {
     "paper": {
@@ -46,7 +46,7 @@ def inertia_weight(t: int, iterations: int, w_start: float, w_end: float) -> flo
     return w_start - (w_start - w_end) * t / iterations
 
 
-class PSO:
+class PSO(Swarm):
     """Inertia-weight PSO with velocity clamp and clipped positions.
 
     Both variants are identical (no authors' code to differ from).
@@ -66,17 +66,12 @@ class PSO:
         variant: str,
         options: dict[str, float | None],
     ) -> None:
-        self.low, self.high = low, high
-        self.n, self.iterations, self.rng = particles, iterations, rng
-        self.opt = options
+        super().__init__(low, high, particles, iterations, rng, variant, options)
         clamp = options["velocity_clamp"]
         self.vmax = None if clamp is None else clamp * (high - low)
         self.v = np.zeros((particles, low.size))
         self.pbest: FloatArray | None = None
         self.pbest_cost: FloatArray | None = None
-
-    def initial_positions(self) -> FloatArray:
-        return uniform_in_box(self.rng, self.low, self.high, self.n)
 
     def move(
         self, t: int, x: FloatArray, costs: FloatArray, best_x: FloatArray, best_cost: float

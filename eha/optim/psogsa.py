@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ._common import MATLAB_EPS, FloatArray, OptionSpec, gsa_masses, uniform_in_box
+from ._common import MATLAB_EPS, FloatArray, OptionSpec, Swarm, gsa_masses
 from .gsa import gsa_acceleration
 
 _POSITIVE = (lambda v: v > 0, "a number > 0")
@@ -122,7 +122,7 @@ def reference_acceleration(
     return np.where(masses[:, None] == 0.0, 0.0, force / safe)
 
 
-class PSOGSA:
+class PSOGSA(Swarm):
     """PSO-GSA hybrid.
 
     Variants
@@ -160,17 +160,13 @@ class PSOGSA:
         variant: str,
         options: dict[str, float | None],
     ) -> None:
-        self.low, self.high = low, high
-        self.n, self.iterations, self.rng = particles, iterations, rng
-        self.variant = variant
-        self.code = variant == "reference_code"
-        self.opt = options
+        super().__init__(low, high, particles, iterations, rng, variant, options)
         self.v = np.zeros((particles, low.size))
         self._rand = np.empty((particles, particles, low.size))
         self._work = np.empty_like(self._rand)
 
     def initial_positions(self) -> FloatArray:
-        x = uniform_in_box(self.rng, self.low, self.high, self.n)
+        x = super().initial_positions()
         if self.code:
             scale = float(self.opt["initial_velocity_scale"])  # type: ignore[arg-type]
             self.v = scale * self.rng.standard_normal(x.shape)

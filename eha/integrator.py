@@ -382,9 +382,9 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         if secants > 0 and layer != FREE and theta >= SWITCH_AT_START:
             # ended just before a switching point: the next step holds the branches past it
             pending = True
-        # the derivative at the new point, on the branches it is on
-        r, r1, r2, r3 = reference_at(t_end, ref)
-        u_demand, S = closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f1)
+        # f1 is the derivative at the new point on the branches it is on: the held ones (its
+        # margins are positive) or the free ones
+        u_demand, S = u_end, S_end
 
         t_new = t_stop if last else t + h
         # Samples in (t, t_new]: cubic Hermite between (y, f0) and (y_new, f1).

@@ -119,8 +119,8 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
                      gain_names=controller.gain_names, bounds=controller.bounds_array()) as recorder:
 
         def progress(state) -> None:
-            if cfg.record_population:
-                recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost)
+            recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost,
+                                   population=bool(cfg.record_population))
             log.info("%s %s iteration %d/%d: best SSE %.6g, diverged so far %d/%d",
                      controller.name, algo, state.iteration, iterations, state.best_cost,
                      counts["diverged"], state.nfev)

@@ -269,7 +269,8 @@ class JobRecorder:
             )
 
     def log_iteration(
-        self, iteration: int, positions: np.ndarray, costs: np.ndarray, best_cost: float
+        self, iteration: int, positions: np.ndarray, costs: np.ndarray, best_cost: float,
+        *, population: bool = True,
     ) -> None:
         """Log one optimiser iteration on the ``iteration`` sequence timeline.
 
@@ -284,6 +285,8 @@ class JobRecorder:
             simulation.
         best_cost : float
             Best-so-far cost (SSE, cm^2). A non-finite value is logged as NaN (a gap).
+        population : bool
+            Also log the particles in the gain planes (the costs and best gains always are).
         """
         positions = np.asarray(positions, dtype=float)
         costs = np.asarray(costs, dtype=float).reshape(-1)
@@ -297,7 +300,8 @@ class JobRecorder:
         self._rec.set_time(ITERATION_TIMELINE, sequence=int(iteration))
         self._log_costs(costs, float(best_cost))
         self._update_best(positions, costs)
-        self._log_population(positions, costs)
+        if population:
+            self._log_population(positions, costs)
 
     def _log_costs(self, costs: np.ndarray, best_cost: float) -> None:
         self._rec.log(BEST_COST_ENTITY, rr.Scalars(best_cost if np.isfinite(best_cost) else np.nan))

@@ -326,6 +326,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
         secants = 0
         shortened = False
+        aimed = False  # this attempt's length aims just before a switching point
         while True:
             last = t + h >= t_stop - 1e-12 * max(1.0, t_stop)
             if last:
@@ -344,6 +345,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                 # a non-finite step shrinks tenfold
                 h /= max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.25 / SAFETY)) if norm < math.inf else 10.0
                 shortened = True
+                aimed = False
                 continue
             r, r1, r2, r3 = reference_at(t_end, ref)
             u_end, S_end = closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f1,
@@ -353,6 +355,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                 break  # stays on its branches (always, on the free ones): accepted
             secants += 1
             shortened = True
+            aimed = False
             # secant estimate of the first switching point, from the end or an inner stage
             c_hit, margin_hit = (1.0, margin_end) if margin_end <= 0.0 else (stage_c, stage_margin)
             theta = c_hit * margin_start / (margin_start - margin_hit) if margin_start > 0.0 else -1.0
@@ -361,6 +364,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                 layer = valve = FREE
             elif theta >= SWITCH_AT_START:
                 h *= SECANT_TARGET * theta  # same start and branches: same Jacobian
+                aimed = True
                 # the branches past the switching point, for the step after this one
                 next_layer = branch_of(S_end, phi) if limiter_margin(S_end, phi, layer) <= 0.0 else layer
                 next_valve = branch_of(u_end, u_max) if limiter_margin(u_end, u_max, valve) <= 0.0 else valve
@@ -379,7 +383,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
 
         if abs(y_new[0]) > position_limit:
             return math.inf, DIVERGED, n_steps
-        if secants > 0 and layer != FREE and theta >= SWITCH_AT_START:
+        if aimed and layer != FREE:
             # ended just before a switching point: the next step holds the branches past it
             pending = True
         # f1 is the derivative at the new point on the branches it is on: the held ones (its

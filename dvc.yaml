@@ -1,4 +1,5 @@
-# dvc repro: the paper's grid (one seed) -> Tables II/III -> Figures 2-4, heat maps, convergence.
+# dvc repro: the paper's grid and the disturbance study (10 seeds each) -> Tables II/III ->
+# Figures 2-4, heat maps, convergence -> the report that tests the paper's claims.
 stages:
   grid:
     cmd: python -m pipeline run experiment=grid
@@ -23,6 +24,29 @@ stages:
       # persist: an interrupted or repeated repro resumes; finished jobs are skipped by hash
       - outputs/grid:
           persist: true
+  disturbances:
+    cmd: python -m pipeline run experiment=disturbances
+    deps:
+      - eha
+      - conf
+      - pipeline/__main__.py
+      - pipeline/config.py
+      - pipeline/sweep.py
+      - pipeline/job.py
+      - pipeline/results.py
+      - pipeline/recording.py
+      - pipeline/io.py
+    params:
+      - conf/config.yaml:
+          - duration
+          - sample_time
+      - conf/experiment/disturbances.yaml:
+          - particles
+          - iterations
+          - hydra.sweeper.params
+    outs:
+      - outputs/disturbances:
+          persist: true
   tables:
     cmd: python -m pipeline tables outputs/grid --out outputs/tables --metrics outputs/metrics.json
     deps:
@@ -30,8 +54,7 @@ stages:
       - pipeline/data
       - outputs/grid
     outs:
-      - outputs/tables:
-          cache: true
+      - outputs/tables
     metrics:
       - outputs/metrics.json:
           cache: false
@@ -42,3 +65,13 @@ stages:
       - outputs/grid
     outs:
       - outputs/figures
+  report:
+    cmd: python -m pipeline report outputs/grid outputs/disturbances --out outputs/report
+    deps:
+      - pipeline/report.py
+      - pipeline/tables.py
+      - pipeline/data
+      - outputs/grid
+      - outputs/disturbances
+    outs:
+      - outputs/report

@@ -1,6 +1,6 @@
 """Wall time of the paper's grid (experiment=grid, one seed) on this machine's cores.
 
-Runs ``python -m pipeline run experiment=grid`` into a fresh sweep folder (``name=bench_grid``
+Runs ``python -m pipeline run experiment=grid seed=0`` into a fresh sweep folder (``name=bench_grid``
 by default, forced recomputation) and reports the elapsed time against the 5-minute target,
 the number of simulations, and, as the baseline measured in the same run, the sum of the jobs'
 own wall times: what one worker would have needed, so the ratio is the parallel speed-up.
@@ -23,7 +23,7 @@ def main() -> int:
     parser.add_argument("--name", default="bench_grid")
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
-    cmd = [sys.executable, "-m", "pipeline", "run", "experiment=grid", f"name={args.name}", "force=true",
+    cmd = [sys.executable, "-m", "pipeline", "run", "experiment=grid", "seed=0", f"name={args.name}", "force=true",
            *args.overrides]
     started = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)

@@ -25,6 +25,7 @@ USAGE = """usage:
   python -m pipeline evaluate 'gains=[c1,c2,Q,K]' [KEY=VALUE ...]   simulate one gain set
   python -m pipeline tables DIR... [--out outputs/tables] [--metrics FILE.json]   Tables II/III
   python -m pipeline figures DIR... [--out outputs/figures]  Figures 2-4, convergence, heat maps
+  python -m pipeline report DIR... [--out outputs/report]    the paper's claims tested over seeds
   python -m pipeline run --help                         every config key and group
 """
 
@@ -124,7 +125,12 @@ def main(argv: list[str] | None = None) -> int:
 
         dirs, out = _split_out(rest, "outputs/figures")
         return figures.main([Path(d) for d in dirs], out)
-    print(f"error: unknown command {command!r}; valid commands: run, evaluate, tables, figures\n\n{USAGE}",
+    if command == "report":
+        from . import report
+
+        dirs, out = _split_out(rest, "outputs/report")
+        return report.main([Path(d) for d in dirs], out)
+    print(f"error: unknown command {command!r}; valid commands: run, evaluate, tables, figures, report\n\n{USAGE}",
           file=sys.stderr)
     return 2
 

@@ -1,0 +1,276 @@
+"""The reproduction report: verdicts on synthetic result sets whose answers are known by
+construction, statistics against scipy called directly, inputs named, deduplication,
+determinism, exit codes; and end to end on a tiny real sweep through the CLI."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from pipeline import report, sweep
+
+BUDGETS = ((5, 10), (15, 30), (25, 50))
+DISTS = (0.0, 2500.0, 5000.0, 7500.0, 10500.0)
+
+
+def write_job(root: Path, controller: str, algo: str, particles: int, iterations: int, seed: int,
+              disturbance: float, sse: float, chattering: float = 1.0, *, status: str = "ok",
+              version: str = "0.1.0") -> dict:
+    """One synthetic job folder with the keys collect_results and the report read."""
+    h = f"h-{controller}-{algo}-{particles}-{iterations}-{int(disturbance)}-{seed}"
+    res = {
+        "controller": controller, "algo": algo, "variant": "paper", "particles": particles,
+        "iterations": iterations, "disturbance": float(disturbance), "seed": seed,
+        "best_sse": float(sse) if status == "ok" else None,
+        "best_gains": {"c1": 1.0, "c2": 2.0, "Q": 3.0, "K": 4.0} if status == "ok" else None,
+        "metrics": {"sse": float(sse), "chattering": float(chattering)} if status == "ok" else None,
+        "evaluations": particles * (iterations + 1), "diverged_evaluations": 0, "wall_time_s": 1.0,
+        "version": version, "config_hash": h, "status": status,
+        "error": None if status == "ok" else "simulation diverged",
+        "options": {"w": 0.7},
+        "config": {
+            "plant": {"m": 0.33, "u_max": 10.0},
+            "controller": {"name": controller, "bounds": {"c1": [0, 1]}, "disturbance_feedforward": False,
+                           "phi": 1.0},
+            "algo": {"name": algo, "variant": "paper", "options": {"w": None}},
+            "reference": {"kind": "square", "amplitude": 1.0, "period": 4.0, "omega": 20.0},
+            "disturbance": float(disturbance), "duration": 8.0, "sample_time": 0.001,
+            "solver": {"rtol": 1e-5}, "particles": particles, "iterations": iterations, "seed": seed,
+        },
+    }
+    d = root / f"{controller}_{algo}_i{particles}_t{iterations}_F{disturbance}_s{seed}"
+    d.mkdir(parents=True)
+    (d / "result.json").write_text(json.dumps(res, indent=1))
+    return res
+
+
+#: MSMC far below CSMC (claim 1 holds); GSA the best MSMC algorithm (claim 3 fails);
+#: PSO flat over budgets (claim 2); PSOGSA chatters less (claim 5 holds).
+BASE = {("csmc", "pso"): 1000.0, ("csmc", "gsa"): 900.0, ("csmc", "psogsa"): 1100.0,
+        ("msmc", "pso"): 10.0, ("msmc", "gsa"): 5.0, ("msmc", "psogsa"): 12.0}
+CHATTER = {"pso": 5.0, "gsa": 3.0, "psogsa": 1.0}
+
+
+def make_grid(root: Path, *, seeds: int = 6, skip: tuple | None = None, rng_seed: int = 0) -> dict:
+    """Grid at 10500 N over the Table II budgets; MSMC-PSOGSA also at (10, 20) with 3 seeds
+    (so claim 6 is inconclusive by n < 5). Returns {(c, a, p, i): [sse per seed]}."""
+    rng = np.random.default_rng(rng_seed)
+    values: dict = {}
+    cells = [(c, a, p, i) for (c, a) in BASE for p, i in BUDGETS] + [("msmc", "psogsa", 10, 20)]
+    for c, a, p, i in cells:
+        if skip == (c, a, p, i):
+            continue
+        n = 3 if (p, i) == (10, 20) else seeds
+        for s in range(n):
+            sse = BASE[(c, a)] * rng.uniform(0.98, 1.02)
+            chat = CHATTER[a] * rng.uniform(0.9, 1.1)
+            write_job(root, c, a, p, i, s, 10500.0, sse, chat)
+            values.setdefault((c, a, p, i), []).append(sse)
+    return values
+
+
+def make_disturbances(root: Path, grid_root: Path, *, seeds: int = 5, rng_seed: int = 1) -> dict:
+    """(15, 30) at every disturbance below 10500 N (CSMC SSE grows with the load, MSMC stays
+    flat); the 10500 N jobs are copies of the grid's (15, 30) jobs (same config_hash), as when
+    the grid and the disturbance folders overlap. Returns {(c, a, d): {seed: sse}}."""
+    rng = np.random.default_rng(rng_seed)
+    values: dict = {}
+    for d in DISTS[:-1]:
+        for a in ("pso", "gsa", "psogsa"):
+            for s in range(seeds):
+                for c in ("csmc", "msmc"):
+                    sse = (100.0 + 0.1 * d) * rng.uniform(0.95, 1.05) if c == "csmc" else 10.0 * rng.uniform(0.95, 1.05)
+                    write_job(root, c, a, 15, 30, s, d, sse)
+                    values.setdefault((c, a, d), {})[s] = sse
+    for path in sorted(grid_root.glob("*_i15_t30_F10500.0_*")):
+        shutil.copytree(path, root / path.name)
+        r = json.loads((path / "result.json").read_text())
+        values.setdefault((r["controller"], r["algo"], 10500.0), {})[r["seed"]] = r["best_sse"]
+    return values
+
+
+N_COPIES = 6 * 6  # 6 controller x algo pairs x 6 seeds of the grid at (15, 30)
+
+
+def claims_of(out: Path) -> dict[int, dict]:
+    df = pd.read_csv(out / "claims.csv", keep_default_na=False)
+    return {int(r["claim"]): r for r in df.to_dict("records")}
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> dict:
+    tmp = tmp_path_factory.mktemp("report")
+    grid = make_grid(tmp / "grid")
+    dist = make_disturbances(tmp / "dist", tmp / "grid")
+    out = tmp / "out"
+    rc = report.main([tmp / "grid", tmp / "dist"], out)
+    return {"tmp": tmp, "grid": grid, "dist": dist, "out": out, "rc": rc}
+
+
+def test_verdicts_known_by_construction(built) -> None:
+    assert built["rc"] == 0
+    c = claims_of(built["out"])
+    assert c[1]["verdict"] == "holds"
+    assert c[3]["verdict"] == "does not hold"
+    assert c[4]["verdict"] == "does not hold"  # GSA beats PSOGSA
+    assert c[5]["verdict"] == "holds"
+    assert c[6]["verdict"] == "inconclusive (n < 5)"  # the (10, 20) cell has 3 seeds
+    assert c[7]["verdict"] == "holds"  # CSMC SSE grows with the load, MSMC's does not
+    assert c[1]["n"] == "6" and c[6]["n"] == "3-6"
+    # claim 2: flat within +-2 % -> relative range < 10 %; verdict follows the stated rule
+    cp = pd.read_csv(built["out"] / "claims.csv")
+    assert c[2]["verdict"] in ("holds", "inconclusive")
+    samples = [built["grid"][("msmc", "pso", p, i)] for p, i in BUDGETS]
+    kw = stats.kruskal(*samples)
+    assert math.isclose(c[2]["p_value"], kw.pvalue, rel_tol=0, abs_tol=1e-15)
+    assert c[2]["verdict"] == ("holds" if kw.pvalue >= 0.05 else "inconclusive")
+    assert len(cp) == 7
+
+
+def test_p_values_and_effect_sizes_match_scipy(built) -> None:
+    cp = pd.read_csv(built["out"] / "comparisons.csv")
+    g = built["grid"]
+    checked = 0
+    for a, disp in (("pso", "PSO"), ("gsa", "GSA"), ("psogsa", "PSOGSA")):
+        for p, i in BUDGETS:
+            row = cp[cp["comparison"] == f"{disp} ({p}, {i}): MSMC < CSMC"].iloc[0]
+            x, y = np.array(g[("msmc", a, p, i)]), np.array(g[("csmc", a, p, i)])
+            ref = stats.mannwhitneyu(x, y, alternative="less")
+            rev = stats.mannwhitneyu(x, y, alternative="greater")
+            assert row["p_raw"] == pytest.approx(ref.pvalue, rel=1e-12)
+            assert row["p_raw_reverse"] == pytest.approx(rev.pvalue, rel=1e-12)
+            assert row["U"] == ref.statistic
+            assert row["effect_size"] == pytest.approx(1 - 2 * ref.statistic / (len(x) * len(y)))
+            assert row["effect_size"] == 1.0  # every MSMC seed below every CSMC seed
+            checked += 1
+    assert checked == 9
+    # Holm within claim 1: 9 equal raw p-values -> each times 9 (capped at 1)
+    c1 = cp[cp["claim"] == 1]
+    assert np.allclose(c1["p_holm"], np.minimum(1.0, 9 * c1["p_raw"]))
+    # claim 3 fails: GSA below PSO, the reverse test is significant
+    row = cp[cp["comparison"] == "MSMC (5, 10): PSO < GSA"].iloc[0]
+    x, y = np.array(g[("msmc", "pso", 5, 10)]), np.array(g[("msmc", "gsa", 5, 10)])
+    assert row["p_raw_reverse"] == pytest.approx(stats.mannwhitneyu(x, y, alternative="greater").pvalue)
+    assert row["effect_size"] == -1.0
+
+
+def test_disturbance_trend_matches_scipy(built) -> None:
+    d = built["dist"]
+    text = (built["out"] / "report.md").read_text()
+    for a in ("pso", "gsa", "psogsa"):
+        xs, adv = [], []
+        for dist in DISTS:
+            for s, sse in sorted(d[("csmc", a, dist)].items()):
+                xs.append(dist)
+                adv.append(sse - d[("msmc", a, dist)][s])
+        rho = stats.spearmanr(xs, adv, alternative="greater")
+        assert f"rho {rho.statistic:.4g}" in text
+    assert "Does the MSMC's advantage grow with the mismatched load, as the paper argues? **holds**" in text
+    dsum = pd.read_csv(built["out"] / "disturbance.csv")
+    assert sorted(set(dsum["disturbance"])) == list(DISTS)
+    # the 10500 N jobs present in both folders are counted once: 6 grid seeds, not 12
+    assert (dsum.loc[dsum["disturbance"] < 10500, "n"] == 5).all()
+    assert (dsum.loc[dsum["disturbance"] == 10500, "n"] == 6).all()
+
+
+def test_report_names_every_input(built) -> None:
+    text = (built["out"] / "report.md").read_text()
+    inputs = pd.read_csv(built["out"] / "inputs.csv")
+    n_jobs = sum(len(v) for v in built["grid"].values()) + sum(len(v) for v in built["dist"].values()) - N_COPIES
+    assert len(inputs) == n_jobs
+    for root in (built["tmp"] / "grid", built["tmp"] / "dist"):
+        for path in root.glob("*/result.json"):
+            r = json.loads(path.read_text())
+            assert r["config_hash"] in text
+            assert str(path.parent) in text
+    assert "0.1.0" in text
+    for section in ("## Method", "## Modelling assumptions in force", "## Tables II and III",
+                    "## Claims", "## Disturbance study", "## Inputs"):
+        assert section in text
+    assert "| plant | plant.u_max | 10.0 |" in text
+    assert "(disturbance.png)" in text and (built["out"] / "disturbance.png").exists()
+
+
+def test_deterministic_and_deduplicated(built, tmp_path) -> None:
+    first = {p.name: p.read_bytes() for p in sorted(built["out"].iterdir())}
+    out2 = tmp_path / "again"
+    assert report.main([built["tmp"] / "grid", built["tmp"] / "dist"], out2) == 0
+    assert {p.name: p.read_bytes() for p in sorted(out2.iterdir())} == first
+    # a copy of some jobs in a second folder: same config_hash, counted once
+    dup = tmp_path / "dup"
+    for path in sorted((built["tmp"] / "dist").glob("*F0.0*"))[:4]:
+        shutil.copytree(path, dup / path.name)
+    out3 = tmp_path / "dedup"
+    assert report.main([built["tmp"] / "grid", built["tmp"] / "dist", dup], out3) == 0
+    assert (out3 / "claims.csv").read_bytes() == first["claims.csv"]
+    assert (out3 / "disturbance.csv").read_bytes() == first["disturbance.csv"]
+    assert f"{N_COPIES} duplicate(s)" in (built["out"] / "report.md").read_text()
+    assert f"{N_COPIES + 4} duplicate(s)" in (out3 / "report.md").read_text()
+
+
+def test_missing_cell_and_too_few_seeds(tmp_path) -> None:
+    make_grid(tmp_path / "g", skip=("msmc", "gsa", 25, 50))
+    assert report.main([tmp_path / "g"], tmp_path / "out") == 0
+    c = claims_of(tmp_path / "out")
+    assert c[3]["verdict"] == "missing (no data for MSMC-GSA (25, 50))"
+    assert c[4]["verdict"] == "missing (no data for MSMC-GSA (25, 50))"
+    assert c[1]["verdict"] == "missing (no data for MSMC-GSA (25, 50))"
+    assert c[5]["verdict"] == "holds" and c[2]["verdict"] != "missing"
+    assert c[7]["verdict"].startswith("missing (no data for a second disturbance")
+    make_grid(tmp_path / "few", seeds=3)
+    assert report.main([tmp_path / "few"], tmp_path / "out_few") == 0
+    c = claims_of(tmp_path / "out_few")
+    assert all(c[k]["verdict"] == "inconclusive (n < 5)" for k in range(1, 7))
+
+
+def test_exit_codes_and_failed_jobs(tmp_path, capsys) -> None:
+    assert report.main([tmp_path / "nope"], tmp_path / "o") == 2
+    assert "does not exist" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert report.main([tmp_path / "empty"], tmp_path / "o") == 2
+    assert "no result.json" in capsys.readouterr().err
+    make_grid(tmp_path / "g", seeds=5)
+    write_job(tmp_path / "g", "msmc", "gsa", 5, 10, 99, 10500.0, 0.0, status="failed")
+    assert report.main([tmp_path / "g"], tmp_path / "out") == 1
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "## Failed or invalid jobs" in text and "simulation diverged" in text
+    assert claims_of(tmp_path / "out")[1]["verdict"] == "holds"
+
+
+def test_holm() -> None:
+    assert report.holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert report.holm([0.5, 0.9]) == pytest.approx([1.0, 1.0])
+    assert math.isnan(report.holm([math.nan, 0.01])[0])
+
+
+def test_end_to_end_tiny_sweep(tmp_path) -> None:
+    """20 real jobs (about 20 s on 2 busy cores), then the report on them through the CLI."""
+    env = {k: v for k, v in os.environ.items() if k not in (sweep.PLAN_ENV, "HYDRA_FULL_ERROR")}
+    run = subprocess.run(
+        [sys.executable, "-m", "pipeline", "run", "-m", "algo=pso,psogsa", "controller=msmc,csmc",
+         "seed=range(0,5)", "particles=2", "iterations=2", "duration=0.5", "name=tiny"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    rep = subprocess.run([sys.executable, "-m", "pipeline", "report", "outputs/tiny", "--out", "outputs/report"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert rep.returncode == 0, rep.stderr[-3000:]
+    text = (tmp_path / "outputs/report/report.md").read_text()
+    results = sorted((tmp_path / "outputs/tiny").rglob("result.json"))
+    assert len(results) == 20
+    for path in results:
+        r = json.loads(path.read_text())
+        assert r["config_hash"] in text
+    assert "## Claims" in text
+    claims = pd.read_csv(tmp_path / "outputs/report/claims.csv")
+    assert len(claims) == 7
+    assert all(v.startswith(("missing", "inconclusive", "holds", "does not hold")) for v in claims["verdict"])

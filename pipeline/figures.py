@@ -63,6 +63,15 @@ def _panels(n: int, *, width: float = 6.0, height: float = 4.0, sharey: bool = F
     return fig, list(axes)
 
 
+def _finish_panel(ax, title: str, xlabel: str) -> None:
+    """Title, x label, log-friendly grid and (if anything was drawn) a legend of one panel."""
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.grid(True, which="both", alpha=0.3)
+    if ax.lines:
+        ax.legend(fontsize="small")
+
+
 def _controllers(sel: pd.DataFrame) -> list[str]:
     present = set(sel["controller"])
     return [c for c in tables.CONTROLLERS if c in present] + sorted(present - set(tables.CONTROLLERS))
@@ -182,11 +191,7 @@ def convergence_figure(sel: pd.DataFrame, particles: int, iterations: int, title
             ax.fill_between(it, lo, hi, color=_color(a), alpha=0.2, lw=0)
             ax.plot(it, med, color=_color(a), label=f"{_label(a)} (median of {len(hists)} seeds)")
         ax.set_yscale("log")
-        ax.set_title(_label(c))
-        ax.set_xlabel("iteration")
-        ax.grid(True, which="both", alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize="small")
+        _finish_panel(ax, _label(c), "iteration")
     axes[0].set_ylabel("best-so-far SSE [cm$^2$]")
     fig.suptitle(title + " (band: min-max over seeds)")
     return fig
@@ -251,11 +256,7 @@ def disturbance_figure(ok: pd.DataFrame, particles: int, iterations: int, title:
             ax.errorbar(d, med, yerr=[med - lo, hi - med], color=_color(a), marker="o", capsize=3,
                         label=_label(a))
         ax.set_yscale("log")
-        ax.set_title(_label(c))
-        ax.set_xlabel("load disturbance [N]")
-        ax.grid(True, which="both", alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize="small")
+        _finish_panel(ax, _label(c), "load disturbance [N]")
     axes[0].set_ylabel("median SSE [cm$^2$] (bars: min-max)")
     fig.suptitle(title)
     return fig

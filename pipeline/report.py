@@ -27,7 +27,7 @@ from matplotlib.figure import Figure
 from scipy import stats
 
 from pipeline import tables
-from pipeline.figures import _color, _label, _panels, _save
+from pipeline.figures import _color, _finish_panel, _label, _panels, _save
 from pipeline.io import atomic_write_text
 
 __all__ = ["ALPHA", "MIN_SEEDS", "REL_RANGE_THRESHOLD", "build_report", "main"]
@@ -407,11 +407,7 @@ def disturbance_figure(summary: pd.DataFrame, budget: tuple[int, int], title: st
             ax.fill_between(d, g["q1"].to_numpy(float), g["q3"].to_numpy(float), color=_color(a), alpha=0.2, lw=0)
         if (s["min"] > 0).all():
             ax.set_yscale("log")
-        ax.set_title(_label(c))
-        ax.set_xlabel("load disturbance [N]")
-        ax.grid(True, which="both", alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize="small")
+        _finish_panel(ax, _label(c), "load disturbance [N]")
     axes[0].set_ylabel("median SSE [cm$^2$] (band: IQR, bars: min-max)")
     fig.suptitle(f"{title} at budget {_b(budget)}")
     return fig

@@ -3,10 +3,7 @@ a compiled stiff integrator and the metrics of the seed paper."""
 
 from importlib.metadata import PackageNotFoundError, version
 
-from ._numba_cache import configure as _configure_numba_cache
-
-_configure_numba_cache()  # before any kernel is defined
-
+from . import _jit  # noqa: F401  (numba options and cache folder, before any kernel)
 from .controllers import CONTROLLERS, CSMC, GAIN_NAMES, MSMC, SlidingModeController, make_controller
 from .metrics import METRIC_NAMES, compute_metrics
 from .plant import PlantParams

@@ -7,18 +7,18 @@ value is on", which is what the model itself (and every caller outside the integ
 
 from __future__ import annotations
 
-from numba import njit
+from ._jit import kernel
 
 BELOW, INSIDE, ABOVE, FREE = -1, 0, 1, 2
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def branch_of(value, limit):
     """The branch of a limiter at +-``limit`` that ``value`` is on."""
     return ABOVE if value > limit else (BELOW if value < -limit else INSIDE)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def limited(value, limit, branch=FREE):
     """min(limit, max(-limit, value)), continued analytically along ``branch``."""
     if branch == FREE:
@@ -26,7 +26,7 @@ def limited(value, limit, branch=FREE):
     return value if branch == INSIDE else branch * limit
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def limiter_margin(value, limit, branch):
     """How far ``value`` is from leaving ``branch`` of a limiter at +-limit (> 0: still on it)."""
     if branch == FREE:

@@ -5,7 +5,7 @@ State y = [x1 position cm, x2 velocity cm/s, x3 load pressure N/cm^2, z = int(e1
 
 from __future__ import annotations
 
-from numba import njit
+from ._jit import kernel
 
 from .branches import FREE, limited
 from .controllers import control_law
@@ -15,7 +15,7 @@ from .reference import reference_at
 N_STATES = 4
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, out, layer=FREE, valve=FREE):
     """Write dy/dt into ``out`` given the reference and its first three derivatives at the
     current time (so that the integrator can share one evaluation of the reference between
@@ -32,7 +32,7 @@ def closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, 
     return u_demand, S
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def closed_loop_rhs(t, y, gains, ctrl, p, ref, load, u_max, out):
     """Write dy/dt at time ``t`` (s) into ``out``; return the valve demand u_d (V) and S."""
     r, r1, r2, r3 = reference_at(t, ref)

@@ -13,7 +13,7 @@ from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
-from numba import njit
+from ._jit import kernel
 
 from .branches import FREE, limited
 
@@ -126,7 +126,7 @@ def make_controller(controller: str | SlidingModeController) -> SlidingModeContr
     raise ValueError(f"controller must be one of {sorted(CONTROLLERS)} or a controller object, got {controller!r}")
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     """Valve demand u (V, before saturation) and sliding variable S of either controller.
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from ._jit import kernel
 
 from .branches import FREE, branch_of, limiter_margin
 from .closed_loop import N_STATES, closed_loop_rhs_at_reference
@@ -67,7 +67,7 @@ _FD_FLOOR = np.array([1e-2, 1e-1, 1.0, 1e-4])
 _SQRT_EPS = math.sqrt(_EPS)
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def _lu_factor(a, piv):
     """In-place LU with partial pivoting of a small dense matrix; False if singular."""
     n = a.shape[0]
@@ -90,7 +90,7 @@ def _lu_factor(a, piv):
     return True
 
 
-@njit(cache=True)
+@kernel(inline="always")
 def _lu_solve(a, piv, b):
     """Solve in place with the factors of :func:`_lu_factor`."""
     n = a.shape[0]
@@ -107,24 +107,23 @@ def _lu_solve(a, piv, b):
         b[i] /= a[i, i]
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _hermite(theta, h, y0, y1, f0, f1):
     return ((1.0 - theta) * y0 + theta * y1
             + theta * (theta - 1.0) * ((1.0 - 2.0 * theta) * (y1 - y0) + (theta - 1.0) * h * f0 + theta * h * f1))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _margin(S, u_demand, phi, u_max, layer, valve):
     """The smaller distance to a switching point of the held branches (> 0: on both)."""
     return min(limiter_margin(S, phi, layer), limiter_margin(u_demand, u_max, valve))
 
 
-@njit(cache=True)
-def _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f_work):
+@kernel(inline="always")
+def _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f_work):
     """df/dy by forward differences and the partial df/dt (through the reference), on the
-    held branches; f0 is the right-hand side at (t, y) on them."""
+    held branches; f0 is the right-hand side at (t, y) on them, r..r3 the reference at t."""
     n = y.shape[0]
-    r, r1, r2, r3 = reference_at(t, ref)
     for j in range(n):
         saved = y[j]
         delta = _SQRT_EPS * max(abs(saved), _FD_FLOOR[j])
@@ -140,7 +139,7 @@ def _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft,
         ft[i] = (f_work[i] - f0[i]) / dt
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _stage(y_stage, t_stage, c, gains, ctrl, p, ref, load, u_max, layer, valve, f_stage, margin, c_min):
     """Right-hand side at an inner stage; returns the smaller of ``margin`` and the stage's
     margin to the held branches' switching points, with the stage's fraction of the step."""
@@ -153,13 +152,13 @@ def _stage(y_stage, t_stage, c, gains, ctrl, p, ref, load, u_max, layer, valve, 
     return margin, c_min
 
 
-@njit(cache=True)
-def _rodas_step(t, h, t_end, y, f0, jac, ft, gains, ctrl, p, ref, load, u_max, layer, valve,
+@kernel(inline="always")
+def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, p, ref, load, u_max, layer, valve,
                 rtol, atol, w, piv, k, y_new):
     """One RODAS step of size h from (t, y) on the held branches, into ``y_new``.
 
-    ``t_end`` is the time at which the reference is taken for the last stages (t + h, or just
-    below a breakpoint); ``k`` is an (8, n) work array.
+    ``r_end`` is the reference (r, r', r'', r''') for the last stages, at t + h or just below
+    a breakpoint; ``k`` is an (8, n) work array.
 
     Returns
     -------
@@ -207,8 +206,8 @@ def _rodas_step(t, h, t_end, y, f0, jac, ft, gains, ctrl, p, ref, load, u_max, l
         k4[i] = f_stage[i] + h * D4 * ft[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h
     _lu_solve(w, piv, k4)
 
-    # stages 5 and 6 share the time t + h (and one evaluation of the reference)
-    r, r1, r2, r3 = reference_at(t_end, ref)
+    # stages 5 and 6 share the time t + h (and the reference there)
+    r, r1, r2, r3 = r_end
     for i in range(n):
         y_new[i] = y[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
     closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage, layer, valve)
@@ -234,7 +233,7 @@ def _rodas_step(t, h, t_end, y, f0, jac, ft, gains, ctrl, p, ref, load, u_max, l
     return (norm if math.isfinite(norm) else math.inf), margin, c_min
 
 
-@njit(cache=True)
+@kernel
 def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples, breakpoints,
               rtol, atol, h_max, max_steps, position_limit, samples_out):
     """Integrate the closed loop from rest over [0, duration] and score it.
@@ -290,7 +289,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
     work = np.empty((8, n))
 
     t = 0.0
-    r, r1, r2, r3 = reference_at(t, ref)
+    r, r1, r2, r3 = reference_at(t, ref)  # the reference at t, where f0 was taken
     u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0)
     if store:
         for i in range(n):
@@ -316,14 +315,13 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         # ended just before a switching point, the ones past it; f0 is their right-hand side
         if pending:
             layer, valve = next_layer, next_valve
-            r, r1, r2, r3 = reference_at(t, ref)
             u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0,
                                                        layer, valve)
         else:
             layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
         pending = False
         margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
-        _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
+        _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
         secants = 0
         shortened = False
         aimed = False  # this attempt's length aims just before a switching point
@@ -337,8 +335,8 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
             if h < 1e-14 * max(1.0, t):
                 return math.inf, STEP_UNDERFLOW, n_steps
             # at a breakpoint, the reference's limit from the left (its third derivative jumps)
-            t_end = t_stop * (1.0 - _EPS) if last else t + h
-            norm, stage_margin, stage_c = _rodas_step(t, h, t_end, y, f0, jac, ft, gains, ctrl, p, ref, load,
+            r_end = reference_at(t_stop * (1.0 - _EPS) if last else t + h, ref)
+            norm, stage_margin, stage_c = _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, p, ref, load,
                                                       u_max, layer, valve, rtol, atol, w, piv, work, y_new)
             if not norm <= 1.0:
                 # new step h / fac, fac in [1/FAC_GROW, 1/FAC_SHRINK], Hairer and Wanner's RODAS;
@@ -347,9 +345,8 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                 shortened = True
                 aimed = False
                 continue
-            r, r1, r2, r3 = reference_at(t_end, ref)
-            u_end, S_end = closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f1,
-                                                        layer, valve)
+            u_end, S_end = closed_loop_rhs_at_reference(y_new, r_end[0], r_end[1], r_end[2], r_end[3], gains,
+                                                        ctrl, p, load, u_max, f1, layer, valve)
             margin_end = _margin(S_end, u_end, phi, u_max, layer, valve)
             if margin_end > 0.0 and stage_margin > 0.0:
                 break  # stays on its branches (always, on the free ones): accepted
@@ -375,11 +372,10 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                     layer = branch_of(S_end, phi)
                 if limiter_margin(u_end, u_max, valve) <= 0.0:
                     valve = branch_of(u_end, u_max)
-            r, r1, r2, r3 = reference_at(t, ref)
             u0, S0 = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0,
                                                   layer, valve)
             margin_start = _margin(S0, u0, phi, u_max, layer, valve)
-            _jacobian(t, y, f0, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
+            _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
 
         if abs(y_new[0]) > position_limit:
             return math.inf, DIVERGED, n_steps
@@ -423,6 +419,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
             y[i] = y_new[i]
             f0[i] = f1[i]
         t = t_new
+        r, r1, r2, r3 = r_end
         h = min(h_next, h_max)
         if last:
             segment += 1

@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from ._jit import kernel
 
 # Positions of the packed parameter vector read by the compiled kernels.
 M, S_AREA, F_VISC, K_ELASTIC, K_LEAK, K_C, C_FLOW, K_V, P_SUPPLY = range(9)
@@ -94,7 +94,7 @@ class PlantParams:
         )
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def plant_derivatives(x1, x2, x3, u, load, p):
     """Right-hand side of eq. (1)-(3) for valve input ``u`` (V) and load force ``load`` (N).
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from numba import njit
+from ._jit import kernel
 
 SQUARE, STEP, SINE = 0, 1, 2
 
@@ -111,7 +111,7 @@ def _check_finite(name: str, value: float) -> None:
         raise ValueError(f"{name} must be a finite number, got {value!r}")
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _filtered_edge(height, w, age):
     """Response of w^3/(s + w)^3 and its first three derivatives to a step of ``height``
     applied ``age`` seconds ago (age >= 0), from rest."""
@@ -128,7 +128,7 @@ def _filtered_edge(height, w, age):
     )
 
 
-@njit(cache=True)
+@kernel
 def reference_at(t, ref):
     """Reference r(t) and its derivatives r', r'', r''' at time ``t`` (s) for packed ``ref``."""
     kind = int(ref[0])
@@ -156,7 +156,7 @@ def reference_at(t, ref):
     return r0, r1, r2, r3
 
 
-@njit(cache=True)
+@kernel
 def reference_series(t, ref):
     """Vectorised :func:`reference_at`: an (len(t), 4) array of r, r', r'', r'''."""
     out = np.empty((t.shape[0], 4))

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from numba import njit
+from ._jit import kernel
 
 from .closed_loop import N_STATES
 from .controllers import SlidingModeController, control_law, make_controller
@@ -103,7 +103,7 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController) -> tuple
     )
 
 
-@njit(cache=True)
+@kernel
 def _sse_batch(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples, breakpoints,
                rtol, atol, h_max, max_steps, position_limit):
     n = gains.shape[0]
@@ -118,7 +118,7 @@ def _sse_batch(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_sample
     return out, status, steps
 
 
-@njit(cache=True)
+@kernel
 def _controls_at_samples(samples, ref_values, gains, ctrl, p, load, u_max):
     n = samples.shape[0]
     u = np.empty(n)

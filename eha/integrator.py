@@ -325,6 +325,7 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         secants = 0
         shortened = False
         aimed = False  # this attempt's length aims just before a switching point
+        h_wanted = 0.0  # the step the error control accepted before it was aimed
         while True:
             last = t + h >= t_stop - 1e-12 * max(1.0, t_stop)
             if last:
@@ -360,6 +361,8 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                 # give up holding the branches: step over the kinks under error control
                 layer = valve = FREE
             elif theta >= SWITCH_AT_START:
+                if not aimed:
+                    h_wanted = h
                 h *= SECANT_TARGET * theta  # same start and branches: same Jacobian
                 aimed = True
                 # the branches past the switching point, for the step after this one
@@ -415,6 +418,11 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         h_next = h_step / fac
         if shortened:
             h_next = min(h_next, h_step)
+        if aimed:
+            # past a switching point, carry on with the step the error control wanted, not
+            # with the cut one (which may be tiny) nor with its error's prediction
+            h_next = max(h_next, h_wanted)
+            have_prev = False
         for i in range(n):
             y[i] = y_new[i]
             f0[i] = f1[i]

@@ -7,8 +7,9 @@ For each controller, 25 seeded random gain sets within the default bounds are sc
 * LSODA: ``scipy.integrate.solve_ivp(method="LSODA", rtol=1e-6, atol=1e-9)`` calling the same
   compiled right-hand side ``eha.closed_loop.closed_loop_rhs`` from Python, edge to edge of the
   square wave with ``t_eval`` at the samples;
-* LSODA as above on the same equations run as plain Python (numba disabled, 3 gain sets): the
-  baseline a scipy user writing the model in Python would have;
+* LSODA as above on the same equations run as plain Python (numba disabled), the same 25 gain
+  sets: the baseline a scipy user writing the model in Python would have, and the one the
+  100x target is read against;
 * the largest relative SSE error of ours against the LSODA rtol-1e-10 reference.
 
 It also reports the first-call time of a fresh subprocess (numba cache=True, so nothing is
@@ -74,7 +75,7 @@ def bench(controller: str, scenario: eha.Scenario, repeats: int, py_func: bool) 
                steps=result.n_steps.mean(), max_steps=result.n_steps.max(), nfev=nfev,
                err=err.max(), lsoda_err=lsoda_err.max(), n_bad=int(result.diverged.sum()))
     if py_func:
-        out["lsoda_py_ms"] = _lsoda_plain_python_ms(controller, gains[:3])
+        out["lsoda_py_ms"] = _lsoda_plain_python_ms(controller, gains)
         out["ratio_py"] = out["lsoda_py_ms"] / ours_ms
     return out
 
@@ -105,7 +106,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--no-plain-python", dest="py_func", action="store_false",
-                        help="skip the LSODA baseline with the equations as plain Python (3 gain sets)")
+                        help="skip the LSODA baseline with the equations as plain Python (about 4 s per controller)")
     args = parser.parse_args()
 
     scenario = eha.Scenario()

@@ -23,9 +23,10 @@ CONTROLLERS = ("msmc", "csmc")
 def _poorly_damped(controller: str, disturbance: float, gains) -> bool:
     """MSMC gain sets with c1 < 50 (5 % of its range) under a load of 5000 N or more: with
     almost no proportional term on the tracking error, the actuator rings for seconds with the
-    valve saturated and the load pressure past the supply pressure (SSE 20 to 10000 times the
-    optimum). There the default tolerances are off by up to 10 % (0.3 % typically), and tighter
-    ones converge: see test_poorly_damped_gains_converge_with_the_tolerance."""
+    valve saturated before it is caught on the sliding surface (SSE 20 to 10000 times the
+    optimum). The SSE itself is ill-conditioned there (test_poorly_damped_sse_is_ill_conditioned),
+    so the default tolerances are off by up to 2 % (0.3 % typically), and tight ones converge
+    (test_poorly_damped_gains_converge_with_the_tolerance)."""
     return controller == "msmc" and disturbance >= 5000.0 and gains[0] < 50.0
 
 
@@ -71,6 +72,22 @@ def test_poorly_damped_gains_converge_with_the_tolerance(gains, disturbance):
     tight = eha.Scenario(disturbance=disturbance, solver=eha.SolverSettings(
         rtol=1e-8, atol=(1e-10, 1e-9, 1e-6, 1e-12), max_steps=2_000_000))
     assert eha.sse(tight, "msmc", gains) == pytest.approx(reference, rel=TOLERANCE)
+
+
+def test_poorly_damped_sse_is_ill_conditioned():
+    # The load moved by 1e-7 of itself (1 mN of 10500 N), both runs converged (rtol 1e-9): at a
+    # poorly damped corner the SSE moves by more than 0.1 %, so matching a reference to 0.1 %
+    # there needs a global accuracy near 1e-7, which no solver reaches at rtol 1e-5; at
+    # ordinary gains the same change moves it by less than 1e-5.
+    tight = eha.SolverSettings(rtol=1e-9, atol=(1e-11, 1e-10, 1e-7, 1e-13), max_steps=2_000_000)
+
+    def relative_change(gains):
+        base = eha.sse(eha.Scenario(disturbance=10500.0, solver=tight), "msmc", gains)
+        moved = eha.sse(eha.Scenario(disturbance=10500.0 * (1 + 1e-7), solver=tight), "msmc", gains)
+        return abs(moved / base - 1.0)
+
+    assert relative_change((0.0, 1e4, 1e5, 0.0)) > 1e-3
+    assert relative_change((500.0, 5000.0, 5e4, 500.0)) < 1e-5
 
 
 @pytest.mark.slow

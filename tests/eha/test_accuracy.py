@@ -25,7 +25,7 @@ def _poorly_damped(controller: str, disturbance: float, gains) -> bool:
     almost no proportional term on the tracking error, the actuator rings for seconds with the
     valve saturated before it is caught on the sliding surface (SSE 20 to 10000 times the
     optimum). The SSE itself is ill-conditioned there (test_poorly_damped_sse_is_ill_conditioned),
-    so the default tolerances are off by up to 2 % (0.3 % typically), and tight ones converge
+    so the default tolerances are off by up to 10 % (0.3 % typically), and tight ones converge
     (test_poorly_damped_gains_converge_with_the_tolerance)."""
     return controller == "msmc" and disturbance >= 5000.0 and gains[0] < 50.0
 

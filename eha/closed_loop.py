@@ -6,7 +6,6 @@ State y = [x1 position cm, x2 velocity cm/s, x3 load pressure N/cm^2, z = int(e1
 from __future__ import annotations
 
 from ._jit import kernel
-
 from .branches import FREE, limited
 from .controllers import control_law
 from .plant import plant_derivatives

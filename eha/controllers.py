@@ -13,8 +13,8 @@ from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
-from ._jit import kernel
 
+from ._jit import kernel
 from .branches import FREE, limited
 
 MSMC_CODE, CSMC_CODE = 0, 1

@@ -24,8 +24,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from ._jit import kernel
 
+from ._jit import kernel
 from .branches import FREE, branch_of, limiter_margin
 from .closed_loop import N_STATES, closed_loop_rhs_at_reference
 from .reference import reference_at

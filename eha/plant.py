@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
 from ._jit import kernel
 
 # Positions of the packed parameter vector read by the compiled kernels.

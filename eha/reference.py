@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
+
 from ._jit import kernel
 
 SQUARE, STEP, SINE = 0, 1, 2

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from ._jit import kernel
 
+from ._jit import kernel
 from .closed_loop import N_STATES
 from .controllers import SlidingModeController, control_law, make_controller
 from .integrator import OK, STATUS_NAMES, integrate

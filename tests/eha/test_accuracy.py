@@ -75,19 +75,20 @@ def test_poorly_damped_gains_converge_with_the_tolerance(gains, disturbance):
 
 
 def test_poorly_damped_sse_is_ill_conditioned():
-    # The load moved by 1e-7 of itself (1 mN of 10500 N), both runs converged (rtol 1e-9): at a
-    # poorly damped corner the SSE moves by more than 0.1 %, so matching a reference to 0.1 %
-    # there needs a global accuracy near 1e-7, which no solver reaches at rtol 1e-5; at
-    # ordinary gains the same change moves it by less than 1e-5.
+    # The SSE's condition number with respect to the load, from the 10500 N load moved by
+    # +-1e-7 of itself (1 mN), all runs converged (rtol 1e-9): about 1e4 at a poorly damped
+    # corner (so a 0.1 % match there needs a global accuracy near 1e-7, which no solver reaches
+    # at rtol 1e-5), about 2 at ordinary gains.
     tight = eha.SolverSettings(rtol=1e-9, atol=(1e-11, 1e-10, 1e-7, 1e-13), max_steps=2_000_000)
 
-    def relative_change(gains):
+    def condition(gains, rel=1e-7):
         base = eha.sse(eha.Scenario(disturbance=10500.0, solver=tight), "msmc", gains)
-        moved = eha.sse(eha.Scenario(disturbance=10500.0 * (1 + 1e-7), solver=tight), "msmc", gains)
-        return abs(moved / base - 1.0)
+        moved = [eha.sse(eha.Scenario(disturbance=10500.0 * (1 + d), solver=tight), "msmc", gains)
+                 for d in (rel, -rel)]
+        return min(abs(m / base - 1.0) for m in moved) / rel
 
-    assert relative_change((0.0, 1e4, 1e5, 0.0)) > 1e-3
-    assert relative_change((500.0, 5000.0, 5e4, 500.0)) < 1e-5
+    assert condition((0.0, 1e4, 1e5, 0.0)) > 1e3
+    assert condition((500.0, 5000.0, 5e4, 500.0)) < 10.0
 
 
 @pytest.mark.slow

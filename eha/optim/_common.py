@@ -341,6 +341,11 @@ class Swarm:
         self.variant = variant
         self.code = variant == "reference_code"
         self.opt = options
+        self.setup()
+
+    def setup(self) -> None:
+        """Allocate the algorithm's own state (velocities, work arrays); called once by
+        ``__init__`` after the shared attributes are set."""
 
     def initial_positions(self) -> FloatArray:
         """First population, shape (particles, d), inside the bounds."""
@@ -351,6 +356,17 @@ class Swarm:
     ) -> FloatArray:
         """Next population from iteration ``t``'s evaluated population (inside the bounds)."""
         raise NotImplementedError
+
+
+class PairwiseSwarm(Swarm):
+    """A swarm moved by pairwise forces (GSA, PSO-GSA): velocities, and per move an
+    (n, n, d) array of random weights with a work array of the same shape."""
+
+    def setup(self) -> None:
+        d = self.low.size
+        self.v = np.zeros((self.n, d))
+        self._rand = np.empty((self.n, self.n, d))
+        self._work = np.empty_like(self._rand)
 
 
 def evaluate(fun: Callable[[FloatArray], ArrayLike], x: FloatArray) -> FloatArray:

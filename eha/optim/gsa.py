@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ._common import MATLAB_EPS, FloatArray, OptionSpec, Swarm, gsa_masses, kbest_count
+from ._common import MATLAB_EPS, FloatArray, OptionSpec, PairwiseSwarm, gsa_masses, kbest_count
 
 _COMMON = {
     "G0": OptionSpec(100.0),
@@ -82,7 +82,7 @@ def gsa_acceleration(
     return G * np.einsum("ijd,ij,ijd->id", pair_rand, weight, diff)
 
 
-class GSA(Swarm):
+class GSA(PairwiseSwarm):
     """GSA with Kbest elitism.
 
     Variants
@@ -108,21 +108,6 @@ class GSA(Swarm):
     ``rng.random((n, d))``, and for ``reference_code`` a ``rng.random((n, d))``
     re-draw array used where a coordinate left the box. Velocities start at 0.
     """
-
-    def __init__(
-        self,
-        low: FloatArray,
-        high: FloatArray,
-        particles: int,
-        iterations: int,
-        rng: np.random.Generator,
-        variant: str,
-        options: dict[str, float | None],
-    ) -> None:
-        super().__init__(low, high, particles, iterations, rng, variant, options)
-        self.v = np.zeros((particles, low.size))
-        self._rand = np.empty((particles, particles, low.size))
-        self._work = np.empty_like(self._rand)
 
     def move(
         self, t: int, x: FloatArray, costs: FloatArray, best_x: FloatArray, best_cost: float

@@ -56,20 +56,10 @@ class PSO(Swarm):
     Velocities start at 0.
     """
 
-    def __init__(
-        self,
-        low: FloatArray,
-        high: FloatArray,
-        particles: int,
-        iterations: int,
-        rng: np.random.Generator,
-        variant: str,
-        options: dict[str, float | None],
-    ) -> None:
-        super().__init__(low, high, particles, iterations, rng, variant, options)
-        clamp = options["velocity_clamp"]
-        self.vmax = None if clamp is None else clamp * (high - low)
-        self.v = np.zeros((particles, low.size))
+    def setup(self) -> None:
+        clamp = self.opt["velocity_clamp"]
+        self.vmax = None if clamp is None else clamp * (self.high - self.low)
+        self.v = np.zeros((self.n, self.low.size))
         self.pbest: FloatArray | None = None
         self.pbest_cost: FloatArray | None = None
 

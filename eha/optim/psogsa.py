@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ._common import MATLAB_EPS, FloatArray, OptionSpec, Swarm, gsa_masses
+from ._common import MATLAB_EPS, FloatArray, OptionSpec, PairwiseSwarm, gsa_masses
 from .gsa import gsa_acceleration
 
 _POSITIVE = (lambda v: v > 0, "a number > 0")
@@ -122,7 +122,7 @@ def reference_acceleration(
     return np.where(masses[:, None] == 0.0, 0.0, force / safe)
 
 
-class PSOGSA(Swarm):
+class PSOGSA(PairwiseSwarm):
     """PSO-GSA hybrid.
 
     Variants
@@ -149,21 +149,6 @@ class PSOGSA(Swarm):
     ``w``, ``rand`` for the acceleration term and ``rand`` for the gbest term,
     each ``rng.random((n, d))``.
     """
-
-    def __init__(
-        self,
-        low: FloatArray,
-        high: FloatArray,
-        particles: int,
-        iterations: int,
-        rng: np.random.Generator,
-        variant: str,
-        options: dict[str, float | None],
-    ) -> None:
-        super().__init__(low, high, particles, iterations, rng, variant, options)
-        self.v = np.zeros((particles, low.size))
-        self._rand = np.empty((particles, particles, low.size))
-        self._work = np.empty_like(self._rand)
 
     def initial_positions(self) -> FloatArray:
         x = super().initial_positions()

@@ -146,6 +146,18 @@ def compare_less(x: np.ndarray, y: np.ndarray) -> dict[str, float]:
             "effect_size": 1.0 - 2.0 * u / (len(x) * len(y))}
 
 
+def _directional_verdict(rows: Sequence[dict[str, Any]], n_min: int) -> str:
+    """Verdict of one-sided tests with Holm-adjusted p-values both ways (``p_holm``: as
+    claimed, ``p_holm_reverse``: the other way); ``n_min`` is the fewest seeds in any cell."""
+    if n_min < MIN_SEEDS:
+        return f"inconclusive (n < {MIN_SEEDS})"
+    if any(r["p_holm_reverse"] < ALPHA for r in rows):
+        return FAILS
+    if all(r["p_holm"] < ALPHA for r in rows):
+        return HOLDS
+    return INCONCLUSIVE
+
+
 def _n_text(ns: Sequence[int]) -> str:
     return "-" if not ns else (f"{min(ns)}" if min(ns) == max(ns) else f"{min(ns)}-{max(ns)}")
 
@@ -189,14 +201,7 @@ def _pairwise_claim(number: int, sel: pd.DataFrame, pairs: list[tuple[str, tuple
     effect = f"r {_g(min(r['effect_size'] for r in rows))}" + (
         f"..{_g(max(r['effect_size'] for r in rows))}" if len(rows) > 1 else "")
     p_max = max(r["p_holm"] for r in rows)
-    if min(ns) < MIN_SEEDS:
-        verdict = f"inconclusive (n < {MIN_SEEDS})"
-    elif any(r["p_holm_reverse"] < ALPHA for r in rows):
-        verdict = FAILS
-    elif all(r["p_holm"] < ALPHA for r in rows):
-        verdict = HOLDS
-    else:
-        verdict = INCONCLUSIVE
+    verdict = _directional_verdict(rows, min(ns))
     against = [r["comparison"] for r in rows if r["p_holm_reverse"] < ALPHA]
     n_sig = sum(r["p_holm"] < ALPHA for r in rows)
     detail = f"{metric}; {n_sig}/{len(rows)} comparisons significant as claimed"
@@ -371,14 +376,8 @@ def advantage_trend(part: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, 
     if missing or few_d:
         what = missing + ([f"a second disturbance value at budget {_b(_budget_of(part))}"] if few_d else [])
         verdict = f"missing (no data for {', '.join(what)})"
-    elif min(ns) < MIN_SEEDS:
-        verdict = f"inconclusive (n < {MIN_SEEDS})"
-    elif any(r["p_holm_reverse"] < ALPHA for r in per):
-        verdict = FAILS
-    elif all(r["p_holm"] < ALPHA for r in per):
-        verdict = HOLDS
     else:
-        verdict = INCONCLUSIVE
+        verdict = _directional_verdict(per, min(ns))
     rhos = [r["rho"] for r in per if not math.isnan(r["rho"])]
     ps = [r["p_holm"] for r in per if not math.isnan(r["p_holm"])]
     detail = "; ".join(f"{tables.DISPLAY.get(r['algo'], r['algo'])}: rho {_g(r['rho'])}, p(Holm) "

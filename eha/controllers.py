@@ -41,12 +41,21 @@ class SlidingModeController:
     pressure_floor : float
         Lower limit of Pa - x3 inside the control law's square root, N/cm^2, so that the
         input gain g stays finite when the load pressure reaches the supply pressure.
+    load_estimate_factor : float
+        What the controller knows about the load: with ``disturbance_feedforward`` the law
+        uses this factor times the true load F_L(t) (1: exact knowledge, 0: none).
+    sample_time : float or None
+        Sampled-data control period Tc, s: the law is evaluated at t_k = k Tc on the states
+        and reference there and its output held until t_{k+1} (zero-order hold), with the
+        integral state z_{k+1} = z_k + Tc e1(t_k); ``None`` is continuous-time control.
     """
 
     bounds: Mapping[str, tuple[float, float]]
     disturbance_feedforward: bool
     phi: float = 1.0
     pressure_floor: float = 1e-6
+    load_estimate_factor: float = 1.0
+    sample_time: float | None = None
     name: str = field(default="", init=False)
     code: int = field(default=-1, init=False)
 
@@ -70,6 +79,15 @@ class SlidingModeController:
             raise ValueError(
                 f"controller.pressure_floor must be a finite number > 0, got {self.pressure_floor!r}"
             )
+        if not (math.isfinite(self.load_estimate_factor) and self.load_estimate_factor >= 0):
+            raise ValueError(
+                f"controller.load_estimate_factor must be a finite number >= 0, got {self.load_estimate_factor!r}"
+            )
+        if self.sample_time is not None and not (math.isfinite(self.sample_time) and self.sample_time > 0):
+            raise ValueError(
+                f"controller.sample_time must be a finite number of seconds > 0 or null (continuous), "
+                f"got {self.sample_time!r}"
+            )
 
     @property
     def gain_names(self) -> tuple[str, ...]:
@@ -81,7 +99,8 @@ class SlidingModeController:
 
     def packed(self) -> np.ndarray:
         """Settings in the order the compiled control law unpacks them."""
-        return np.array([self.code, float(self.disturbance_feedforward), self.phi, self.pressure_floor])
+        return np.array([self.code, float(self.disturbance_feedforward), self.phi, self.pressure_floor,
+                         self.load_estimate_factor, self.sample_time or 0.0])
 
 
 @dataclass(frozen=True)
@@ -131,13 +150,14 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     """Valve demand u (V, before saturation) and sliding variable S of either controller.
 
     ``z`` is the integral of e1 = x1 - r (cm s), ``r1..r3`` the reference derivatives, ``load``
-    the true load force (N), used only when the controller feeds it forward; ``layer`` the
-    branch of sat(S/phi) (FREE: the one S is on).
+    the true load force (N), fed forward times the load estimate factor when the controller
+    does; ``p`` the plant model the law is designed on (packed PlantParams, which need not be
+    the true plant's); ``layer`` the branch of sat(S/phi) (FREE: the one S is on).
     """
     m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
     c1, c2, Q, K = gains[0], gains[1], gains[2], gains[3]
     code, phi, floor = int(ctrl[0]), ctrl[2], ctrl[3]
-    f_ff = load if ctrl[1] != 0.0 else 0.0
+    f_ff = ctrl[4] * load if ctrl[1] != 0.0 else 0.0
     g = (c / kc) * kv * math.sqrt(max(Pa - x3, floor) / 2.0)  # input gain of eq. (3)
     e1 = x1 - r
     if code == MSMC_CODE:

@@ -13,7 +13,8 @@ eha/branches.py), and a step that leaves them, at its end or at an inner stage, 
 secant steps on the switching function, evaluated on the step's own solution, until it ends
 just before the switching point; the next step starts on the branches past it. The third kink,
 max(Pa - x3, 0) when the load pressure reaches the supply pressure, has an unbounded slope
-that no held branch continues; only poor gains reach it, and the error control handles it. Steps also end exactly on the reference's breakpoints, where r''' jumps.
+that no held branch continues; only poor gains reach it, and the error control handles it. Steps also end exactly on the
+reference's breakpoints, where r''' jumps, and on the load's.
 
 Samples on the regular grid t_k = k Ts come from cubic Hermite interpolation between accepted
 steps (third order, matching the embedded error estimate), so the step size is not tied to Ts.
@@ -27,8 +28,7 @@ import numpy as np
 
 from ._jit import kernel
 from .branches import FREE, branch_of, limiter_margin
-from .closed_loop import N_STATES, closed_loop_rhs_at_reference
-from .reference import reference_at
+from .closed_loop import N_STATES, closed_loop_rhs_at_inputs, inputs_at
 
 # RODAS coefficients (Hairer & Wanner, Solving ODEs II, Sec. VI.4; code RODAS, METH=1) in the
 # formulation (I/(gamma h) - J) k_i = f(t + c_i h, y + sum a_ij k_j) + h d_i f_t + sum c_ij k_j / h.
@@ -120,7 +120,8 @@ def _margin(S, u_demand, phi, u_max, layer, valve):
 
 
 @kernel(inline="always")
-def _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f_work):
+def _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, jac,
+              ft, f_work):
     """df/dy by forward differences and the partial df/dt (through the reference), on the
     held branches; f0 is the right-hand side at (t, y) on them, r..r3 the reference at t."""
     n = y.shape[0]
@@ -128,23 +129,24 @@ def _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, 
         saved = y[j]
         delta = _SQRT_EPS * max(abs(saved), _FD_FLOOR[j])
         y[j] = saved + delta
-        closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_work, layer, valve)
+        closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_work, layer, valve)
         y[j] = saved
         for i in range(n):
             jac[i, j] = (f_work[i] - f0[i]) / delta
     dt = _SQRT_EPS * max(t, 1e-3)
-    r, r1, r2, r3 = reference_at(t + dt, ref)
-    closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_work, layer, valve)
+    r, r1, r2, r3, F = inputs_at(t + dt, ref, base_load, lp)
+    closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_work, layer, valve)
     for i in range(n):
         ft[i] = (f_work[i] - f0[i]) / dt
 
 
 @kernel(inline="always")
-def _stage(y_stage, t_stage, c, gains, ctrl, p, ref, load, u_max, layer, valve, f_stage, margin, c_min):
+def _stage(y_stage, t_stage, c, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, f_stage, margin,
+           c_min):
     """Right-hand side at an inner stage; returns the smaller of ``margin`` and the stage's
     margin to the held branches' switching points, with the stage's fraction of the step."""
-    r, r1, r2, r3 = reference_at(t_stage, ref)
-    u_d, S = closed_loop_rhs_at_reference(y_stage, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage,
+    r, r1, r2, r3, F = inputs_at(t_stage, ref, base_load, lp)
+    u_d, S = closed_loop_rhs_at_inputs(y_stage, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage,
                                           layer, valve)
     stage_margin = _margin(S, u_d, ctrl[2], u_max, layer, valve)
     if stage_margin < margin:
@@ -153,11 +155,11 @@ def _stage(y_stage, t_stage, c, gains, ctrl, p, ref, load, u_max, layer, valve, 
 
 
 @kernel(inline="always")
-def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, p, ref, load, u_max, layer, valve,
+def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve,
                 rtol, atol, w, piv, k, y_new):
     """One RODAS step of size h from (t, y) on the held branches, into ``y_new``.
 
-    ``r_end`` is the reference (r, r', r'', r''') for the last stages, at t + h or just below
+    ``r_end`` is the reference (r, r', r'', r''') and the load for the last stages, at t + h or just below
     a breakpoint; ``k`` is an (8, n) work array.
 
     Returns
@@ -184,40 +186,40 @@ def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, p, ref, load, u_max, l
 
     for i in range(n):
         y_stage[i] = y[i] + A21 * k1[i]
-    margin, c_min = _stage(y_stage, t + C2 * h, C2, gains, ctrl, p, ref, load, u_max, layer, valve,
-                           f_stage, margin, c_min)
+    margin, c_min = _stage(y_stage, t + C2 * h, C2, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
+                           valve, f_stage, margin, c_min)
     for i in range(n):
         k2[i] = f_stage[i] + h * D2 * ft[i] + C21 * k1[i] / h
     _lu_solve(w, piv, k2)
 
     for i in range(n):
         y_stage[i] = y[i] + A31 * k1[i] + A32 * k2[i]
-    margin, c_min = _stage(y_stage, t + C3 * h, C3, gains, ctrl, p, ref, load, u_max, layer, valve,
-                           f_stage, margin, c_min)
+    margin, c_min = _stage(y_stage, t + C3 * h, C3, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
+                           valve, f_stage, margin, c_min)
     for i in range(n):
         k3[i] = f_stage[i] + h * D3 * ft[i] + (C31 * k1[i] + C32 * k2[i]) / h
     _lu_solve(w, piv, k3)
 
     for i in range(n):
         y_stage[i] = y[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
-    margin, c_min = _stage(y_stage, t + C4 * h, C4, gains, ctrl, p, ref, load, u_max, layer, valve,
-                           f_stage, margin, c_min)
+    margin, c_min = _stage(y_stage, t + C4 * h, C4, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
+                           valve, f_stage, margin, c_min)
     for i in range(n):
         k4[i] = f_stage[i] + h * D4 * ft[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h
     _lu_solve(w, piv, k4)
 
     # stages 5 and 6 share the time t + h (and the reference there)
-    r, r1, r2, r3 = r_end
+    r, r1, r2, r3, F = r_end
     for i in range(n):
         y_new[i] = y[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-    closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage, layer, valve)
+    closed_loop_rhs_at_inputs(y_new, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage, layer, valve)
     for i in range(n):
         k5[i] = f_stage[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
     _lu_solve(w, piv, k5)
 
     for i in range(n):
         y_new[i] += k5[i]
-    closed_loop_rhs_at_reference(y_new, r, r1, r2, r3, gains, ctrl, p, load, u_max, f_stage, layer, valve)
+    closed_loop_rhs_at_inputs(y_new, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage, layer, valve)
     for i in range(n):
         err[i] = f_stage[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
     _lu_solve(w, piv, err)
@@ -234,16 +236,19 @@ def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, p, ref, load, u_max, l
 
 
 @kernel
-def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples, breakpoints,
+def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples, breakpoints,
               rtol, atol, h_max, max_steps, position_limit, samples_out):
     """Integrate the closed loop from rest over [0, duration] and score it.
 
     Parameters
     ----------
-    gains, ctrl, p, ref : ndarray
-        Packed gains (c1, c2, Q, K), controller settings, plant parameters and reference.
-    load : float
-        Load force F_L, N.
+    gains, ctrl, pm, p, ref : ndarray
+        Packed gains (c1, c2, Q, K), controller settings, the plant model the controller is
+        designed on, the true plant's parameters and the reference.
+    base_load : float
+        Constant part F0 of the load force, N.
+    lp : ndarray
+        Packed load profile (eha.load.LoadProfile) on top of F0.
     u_max : float
         Valve input limit, V (``inf`` for none).
     duration, sample_time : float
@@ -251,7 +256,8 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
     r_samples : ndarray
         The reference at the samples, cm (the same for every gain set of a batch).
     breakpoints : ndarray
-        Times where the reference's third derivative jumps, s; steps end exactly there.
+        Times where the reference's third derivative or the load jumps, s (sorted); steps end
+        exactly there.
     rtol : float
         Relative tolerance of the local error.
     atol : ndarray
@@ -289,8 +295,8 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
     work = np.empty((8, n))
 
     t = 0.0
-    r, r1, r2, r3 = reference_at(t, ref)  # the reference at t, where f0 was taken
-    u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0)
+    r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)  # the reference at t, where f0 was taken
+    u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0)
     if store:
         for i in range(n):
             samples_out[0, i] = y[i]
@@ -315,13 +321,14 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
         # ended just before a switching point, the ones past it; f0 is their right-hand side
         if pending:
             layer, valve = next_layer, next_valve
-            u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0,
+            u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0,
                                                        layer, valve)
         else:
             layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
         pending = False
         margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
-        _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
+        _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, jac, ft,
+                      f1)
         secants = 0
         shortened = False
         aimed = False  # this attempt's length aims just before a switching point
@@ -336,9 +343,9 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
             if h < 1e-14 * max(1.0, t):
                 return math.inf, STEP_UNDERFLOW, n_steps
             # at a breakpoint, the reference's limit from the left (its third derivative jumps)
-            r_end = reference_at(t_stop * (1.0 - _EPS) if last else t + h, ref)
-            norm, stage_margin, stage_c = _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, p, ref, load,
-                                                      u_max, layer, valve, rtol, atol, w, piv, work, y_new)
+            r_end = inputs_at(t_stop * (1.0 - _EPS) if last else t + h, ref, base_load, lp)
+            norm, stage_margin, stage_c = _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref,
+                                                      base_load, lp, u_max, layer, valve, rtol, atol, w, piv, work, y_new)
             if not norm <= 1.0:
                 # new step h / fac, fac in [1/FAC_GROW, 1/FAC_SHRINK], Hairer and Wanner's RODAS;
                 # a non-finite step shrinks tenfold
@@ -346,8 +353,8 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                 shortened = True
                 aimed = False
                 continue
-            u_end, S_end = closed_loop_rhs_at_reference(y_new, r_end[0], r_end[1], r_end[2], r_end[3], gains,
-                                                        ctrl, p, load, u_max, f1, layer, valve)
+            u_end, S_end = closed_loop_rhs_at_inputs(y_new, r_end[0], r_end[1], r_end[2], r_end[3], r_end[4],
+                                                        gains, ctrl, pm, p, u_max, f1, layer, valve)
             margin_end = _margin(S_end, u_end, phi, u_max, layer, valve)
             if margin_end > 0.0 and stage_margin > 0.0:
                 break  # stays on its branches (always, on the free ones): accepted
@@ -375,10 +382,11 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
                     layer = branch_of(S_end, phi)
                 if limiter_margin(u_end, u_max, valve) <= 0.0:
                     valve = branch_of(u_end, u_max)
-            u0, S0 = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0,
+            u0, S0 = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0,
                                                   layer, valve)
             margin_start = _margin(S0, u0, phi, u_max, layer, valve)
-            _jacobian(t, y, f0, r, r1, r2, r3, gains, ctrl, p, ref, load, u_max, layer, valve, jac, ft, f1)
+            _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, jac, ft,
+                      f1)
 
         if abs(y_new[0]) > position_limit:
             return math.inf, DIVERGED, n_steps
@@ -427,13 +435,13 @@ def integrate(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples
             y[i] = y_new[i]
             f0[i] = f1[i]
         t = t_new
-        r, r1, r2, r3 = r_end
+        r, r1, r2, r3, F = r_end
         h = min(h_next, h_max)
         if last:
             segment += 1
             # the next segment starts from the derivative with the new edge's jerk, and small
-            r, r1, r2, r3 = reference_at(t, ref)
-            u_demand, S = closed_loop_rhs_at_reference(y, r, r1, r2, r3, gains, ctrl, p, load, u_max, f0)
+            r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)
+            u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0)
             h = min(h, H_RESTART)
             have_prev = False
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .load import LoadProfile
 from .plant import PlantParams
 from .reference import Reference, ShapedSquareWave
 
@@ -60,7 +61,12 @@ class Scenario:
     plant : PlantParams
     reference : ShapedSquareWave, FilteredStep or Sine
     disturbance : float
-        Constant load force F_L, N.
+        Constant load force F_L (the constant part F0 under a load profile), N.
+    load : LoadProfile
+        How the load varies on top of ``disturbance`` (default: it does not).
+    model_plant : PlantParams or None
+        The plant model the controller is designed on, when it differs from the true
+        ``plant`` (plant uncertainty); ``None``: the controller knows the plant exactly.
     duration : float
         Run length T, s.
     sample_time : float
@@ -74,6 +80,8 @@ class Scenario:
     duration: float = 8.0
     sample_time: float = 1e-3
     solver: SolverSettings = field(default_factory=SolverSettings)
+    load: LoadProfile = field(default_factory=LoadProfile)
+    model_plant: PlantParams | None = None
 
     def __post_init__(self) -> None:
         if not math.isfinite(self.disturbance):
@@ -98,3 +106,13 @@ class Scenario:
 
     def sample_times(self) -> np.ndarray:
         return np.arange(self.n_samples) * self.sample_time
+
+    @property
+    def controller_model(self) -> PlantParams:
+        """The plant the controller is designed on."""
+        return self.plant if self.model_plant is None else self.model_plant
+
+    def breakpoints(self) -> np.ndarray:
+        """Times in (0, duration) where the reference's third derivative or the load jumps, s."""
+        edges = self.reference.breakpoints(self.duration)[1:]
+        return np.unique(np.concatenate([edges, self.load.breakpoints(self.duration)]).astype(np.float64))

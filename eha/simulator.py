@@ -8,10 +8,12 @@ import numpy as np
 import pandas as pd
 
 from ._jit import kernel
-from .closed_loop import N_STATES
+from .closed_loop import N_STATES, inputs_at
 from .controllers import SlidingModeController, control_law, make_controller
+from .ensemble import Ensemble
 from .integrator import OK, STATUS_NAMES, integrate
 from .reference import reference_series
+from .sampled import integrate_sampled
 from .scenario import Scenario
 
 _NO_SAMPLES = np.empty((0, N_STATES))
@@ -32,13 +34,14 @@ class Trajectory:
     x3 : ndarray
         Load pressure, N/cm^2.
     z : ndarray
-        Integral of the tracking error, cm s.
+        Integral of the tracking error, cm s (the controller's z_k under sampled-data control).
     u : ndarray
-        Applied (saturated) valve input, V.
+        Applied (saturated) valve input, V; under sampled-data control the value held since
+        the last controller sample (so constant between samples).
     u_demand : ndarray
-        Control law output before saturation, V.
+        Control law output before saturation, V (held, likewise).
     S : ndarray
-        Sliding variable of the controller.
+        Sliding variable of the controller (as the law last computed it, likewise).
     status : str
         "ok", or why the run stopped ("diverged", "step limit", "step underflow"); after a
         stop the arrays hold NaN.
@@ -83,18 +86,36 @@ def check_gains(gains: np.ndarray | list, controller: SlidingModeController) -> 
     return arr2
 
 
-def _kernel_args(scenario: Scenario, controller: SlidingModeController) -> tuple:
+def check_timing(scenario: Scenario, controller: SlidingModeController) -> None:
+    """ValueError if the controller's sample time does not fit the run."""
+    tc = controller.sample_time
+    if tc is not None and tc > scenario.duration:
+        raise ValueError(
+            f"controller.sample_time must be <= duration ({scenario.duration} s), got {tc!r}"
+        )
+
+
+def _kernel_args(scenario: Scenario, controller: SlidingModeController,
+                 plants: np.ndarray | None = None, loads: np.ndarray | None = None) -> tuple:
+    """Arguments of :func:`_sse_batch` after the gains; ``plants`` (m, 9) and ``loads`` (m,)
+    are the true plants and constant loads of an ensemble (default: the scenario's one)."""
+    check_timing(scenario, controller)
     solver = scenario.solver
+    if plants is None:
+        plants = scenario.plant.packed()[None, :]
+        loads = np.array([float(scenario.disturbance)])
     return (
         controller.packed(),
-        scenario.plant.packed(),
+        scenario.controller_model.packed(),
+        np.ascontiguousarray(plants, dtype=np.float64),
+        np.ascontiguousarray(loads, dtype=np.float64),
         scenario.reference.packed(),
-        float(scenario.disturbance),
+        scenario.load.packed(),
         scenario.plant.saturation,
         float(scenario.duration),
         float(scenario.sample_time),
         reference_series(scenario.sample_times(), scenario.reference.packed())[:, 0].copy(),
-        np.asarray(scenario.reference.breakpoints(scenario.duration)[1:], dtype=np.float64),
+        scenario.breakpoints(),
         float(solver.rtol),
         np.asarray(solver.atol, dtype=np.float64),
         float(solver.h_max),
@@ -103,31 +124,48 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController) -> tuple
     )
 
 
+@kernel(inline="always")
+def _run(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
+         rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
+    """One closed-loop run, continuous or sampled-data (``ctrl[5]`` > 0 is the period Tc)."""
+    if ctrl[5] > 0.0:
+        return integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time,
+                                 r_samples, breakpoints, rtol, atol, h_max, max_steps, position_limit,
+                                 samples_out, controls_out)
+    return integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples,
+                     breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out)
+
+
 @kernel
-def _sse_batch(gains, ctrl, p, ref, load, u_max, duration, sample_time, r_samples, breakpoints,
+def _sse_batch(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
                rtol, atol, h_max, max_steps, position_limit):
-    n = gains.shape[0]
-    out = np.empty(n)
-    status = np.empty(n, dtype=np.int64)
-    steps = np.empty(n, dtype=np.int64)
+    """SSE, status and steps of every gain set (rows of ``gains``) on every plant (rows of
+    ``plants``, with its constant load), as (n_gains, n_plants) arrays."""
+    n, m = gains.shape[0], plants.shape[0]
+    out = np.empty((n, m))
+    status = np.empty((n, m), dtype=np.int64)
+    steps = np.empty((n, m), dtype=np.int64)
     no_samples = np.empty((0, 4))
+    no_controls = np.empty((0, 3))
     for i in range(n):
-        out[i], status[i], steps[i] = integrate(
-            gains[i], ctrl, p, ref, load, u_max, duration, sample_time, r_samples, breakpoints,
-            rtol, atol, h_max, max_steps, position_limit, no_samples)
+        for j in range(m):
+            out[i, j], status[i, j], steps[i, j] = _run(
+                gains[i], ctrl, pm, plants[j], loads[j], ref, lp, u_max, duration, sample_time, r_samples,
+                breakpoints, rtol, atol, h_max, max_steps, position_limit, no_samples, no_controls)
     return out, status, steps
 
 
 @kernel
-def _controls_at_samples(samples, ref_values, gains, ctrl, p, load, u_max):
+def _controls_at_samples(samples, t, ref, base_load, lp, gains, ctrl, pm, u_max):
+    """The continuous law's u, u_d and S at the sampled states."""
     n = samples.shape[0]
     u = np.empty(n)
     u_demand = np.empty(n)
     S = np.empty(n)
     for i in range(n):
-        r, r1, r2, r3 = ref_values[i, 0], ref_values[i, 1], ref_values[i, 2], ref_values[i, 3]
+        r, r1, r2, r3, load = inputs_at(t[i], ref, base_load, lp)
         ud, s = control_law(samples[i, 0], samples[i, 1], samples[i, 2], samples[i, 3],
-                            r, r1, r2, r3, gains, ctrl, load, p)
+                            r, r1, r2, r3, gains, ctrl, load, pm)
         u_demand[i] = ud
         u[i] = min(u_max, max(-u_max, ud))
         S[i] = s
@@ -136,7 +174,8 @@ def _controls_at_samples(samples, ref_values, gains, ctrl, p, load, u_max):
 
 @dataclass(frozen=True)
 class BatchResult:
-    """SSE of each gain set of a batch, with the integrator's status and step count."""
+    """SSE of each gain set of a batch, with the integrator's status and step count: (n,)
+    arrays for one plant, (n, n_plants) for an ensemble."""
 
     sse: np.ndarray
     status: np.ndarray
@@ -153,6 +192,25 @@ def sse_batch(scenario: Scenario, controller: str | SlidingModeController, gains
     ctrl = make_controller(controller)
     g = check_gains(gains, ctrl)
     sse_values, status, steps = _sse_batch(np.ascontiguousarray(g), *_kernel_args(scenario, ctrl))
+    return BatchResult(sse_values[:, 0], status[:, 0], steps[:, 0])
+
+
+def sse_ensemble(scenario: Scenario, controller: str | SlidingModeController, gains,
+                 ensemble: Ensemble) -> BatchResult:
+    """Score an (n, 4) batch of gain sets on every plant of an ensemble in one compiled call.
+
+    The controller is designed on ``scenario.controller_model`` (the nominal plant); each
+    member is a true plant with its constant load (N), under the scenario's load profile.
+
+    Returns
+    -------
+    BatchResult
+        (n, n_plants) arrays; ``inf`` SSE where a run diverged.
+    """
+    ctrl = make_controller(controller)
+    g = check_gains(gains, ctrl)
+    sse_values, status, steps = _sse_batch(np.ascontiguousarray(g),
+                                           *_kernel_args(scenario, ctrl, ensemble.packed(), ensemble.loads))
     return BatchResult(sse_values, status, steps)
 
 
@@ -176,6 +234,13 @@ def sse(scenario: Scenario, controller: str | SlidingModeController, gains) -> f
     return float(result[0]) if single else result
 
 
+@kernel
+def _simulate(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
+              rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
+    return _run(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
+                rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out)
+
+
 def simulate(scenario: Scenario, controller: str | SlidingModeController, gains) -> Trajectory:
     """Simulate one gain set and return its sampled trajectory.
 
@@ -190,12 +255,16 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     g = check_gains(gains, ctrl)
     if g.shape[0] != 1 or np.ndim(gains) != 1:
         raise ValueError(f"simulate takes one gain set of shape (4,), got shape {np.shape(gains)}")
-    args = _kernel_args(scenario, ctrl)
+    (c, pm, plants, loads, ref, lp, u_max, *rest) = _kernel_args(scenario, ctrl)
     samples = np.full((scenario.n_samples, N_STATES), np.nan)
-    value, status, steps = integrate(g[0], *args, samples)
+    controls = np.full((scenario.n_samples, 3), np.nan)
+    value, status, steps = _simulate(g[0], c, pm, plants[0], loads[0], ref, lp, u_max, *rest, samples, controls)
     t = scenario.sample_times()
-    ref_values = reference_series(t, args[2])
-    u, u_demand, S = _controls_at_samples(samples, ref_values, g[0], args[0], args[1], args[3], args[4])
+    ref_values = reference_series(t, ref)
+    if ctrl.sample_time is None:
+        u, u_demand, S = _controls_at_samples(samples, t, ref, loads[0], lp, g[0], c, pm, u_max)
+    else:  # the values the controller held at each sample
+        u, u_demand, S = controls[:, 0].copy(), controls[:, 1].copy(), controls[:, 2].copy()
     return Trajectory(
         t=t, r=ref_values[:, 0], x1=samples[:, 0], x2=samples[:, 1], x3=samples[:, 2],
         z=samples[:, 3], u=u, u_demand=u_demand, S=S, e=samples[:, 0] - ref_values[:, 0],

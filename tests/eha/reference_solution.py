@@ -30,16 +30,17 @@ def lsoda_sse(scenario: Scenario, controller, gains, rtol: float = REFERENCE_RTO
     ctrl = make_controller(controller)
     g = np.asarray(gains, dtype=np.float64)
     c, p, ref = ctrl.packed(), scenario.plant.packed(), scenario.reference.packed()
+    pm, lp = scenario.controller_model.packed(), scenario.load.packed()
     load, u_max = float(scenario.disturbance), scenario.plant.saturation
     t_samples = scenario.sample_times()
     r = reference_series(t_samples, ref)[:, 0]
-    edges = list(scenario.reference.breakpoints(scenario.duration)) + [scenario.duration]
+    edges = list(scenario.breakpoints()) + [scenario.duration]
     edges = sorted(set([0.0] + [float(e) for e in edges]))
     atol_arr = np.broadcast_to(np.asarray(atol, dtype=np.float64), (N_STATES,)).copy()
 
     def f(t, y):
         out = np.empty(N_STATES)
-        rhs(t, y, g, c, p, ref, load, u_max, out)
+        rhs(t, y, g, c, pm, p, ref, load, lp, u_max, out)
         return out
 
     y = np.zeros(N_STATES)

@@ -7,6 +7,7 @@ any of its jobs starts.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -43,6 +44,56 @@ class ControllerConf:
     disturbance_feedforward: bool = MISSING
     phi: float = 1.0
     pressure_floor: float = 1e-6
+    load_estimate_factor: float = 1.0  # feedforward uses this x the true load
+    sample_time: Optional[float] = None  # controller period Tc, s; null: continuous
+
+
+@dataclass
+class LoadConf:
+    """Load profile on top of ``disturbance`` (eha.LoadProfile)."""
+
+    kind: str = "constant"
+    step: float = 0.0
+    step_time: float = 4.0
+    amplitude: float = 0.0
+    period: float = 8.0
+
+
+def _spread(width: float) -> dict[str, float]:
+    return {name: width for name in eha.UNCERTAIN_PARAMETERS}
+
+
+@dataclass
+class EnsembleConf:
+    """Plants drawn around Table I for a robust objective (eha.PlantEnsemble)."""
+
+    n_plants: int = 8
+    spread: dict[str, float] = field(default_factory=lambda: _spread(0.2))
+    load: Optional[list[float]] = field(default_factory=lambda: [0.0, 15000.0])
+    seed: int = 1
+    method: str = "lhs"
+
+
+@dataclass
+class StressConf:
+    """A condition the best gains are also scored under; null keys keep the job's own."""
+
+    label: str = MISSING
+    sample_time: Optional[float] = None  # 0: continuous control
+    load_estimate_factor: Optional[float] = None
+    load: Optional[LoadConf] = None
+
+
+@dataclass
+class ValidationConf:
+    """The held-out ensemble every job's best gains are scored on (never tuned on)."""
+
+    n_plants: int = 32
+    spread: dict[str, float] = field(default_factory=lambda: _spread(0.2))
+    load: Optional[list[float]] = field(default_factory=lambda: [0.0, 15000.0])
+    seed: int = 2
+    method: str = "lhs"
+    stress: list[StressConf] = field(default_factory=list)
 
 
 @dataclass
@@ -78,6 +129,11 @@ class PipelineConf:
     algo: AlgoConf = MISSING
     reference: ReferenceConf = MISSING
     solver: SolverConf = field(default_factory=SolverConf)
+    load: LoadConf = field(default_factory=LoadConf)
+    objective: str = "nominal"
+    cvar_level: float = 0.9
+    ensemble: EnsembleConf = field(default_factory=EnsembleConf)
+    validation: ValidationConf = field(default_factory=ValidationConf)
     name: str = "default"
     disturbance: float = 10500.0
     duration: float = 8.0
@@ -105,6 +161,9 @@ def _choice(key: str, value: Any, choices: tuple[str, ...] | list[str]) -> None:
         raise ValueError(f"{key} must be one of {list(choices)}, got {value!r}")
 
 
+OBJECTIVES = ("nominal", "mean", "worst", "cvar")
+
+
 def _integer_at_least(key: str, value: Any, low: int) -> None:
     if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
         raise ValueError(f"{key} must be an integer >= {low}, got {value!r}")
@@ -125,7 +184,26 @@ def build_scenario(cfg: DictConfig) -> eha.Scenario:
     solver = eha.SolverSettings(rtol=float(sol.rtol), atol=tuple(float(a) for a in sol.atol),
                                 h_max=float(sol.h_max), max_steps=int(sol.max_steps))
     return eha.Scenario(plant=plant, reference=reference, disturbance=float(cfg.disturbance),
-                        duration=float(cfg.duration), sample_time=float(cfg.sample_time), solver=solver)
+                        duration=float(cfg.duration), sample_time=float(cfg.sample_time), solver=solver,
+                        load=build_load(cfg.load))
+
+
+def build_load(load_cfg: DictConfig) -> eha.LoadProfile:
+    """The :class:`eha.LoadProfile` of a ``load`` node."""
+    return eha.LoadProfile(**OmegaConf.to_container(load_cfg, resolve=True))
+
+
+def build_ensemble(node: DictConfig, key: str) -> eha.PlantEnsemble:
+    """The :class:`eha.PlantEnsemble` of an ``ensemble`` or ``validation`` node; errors name ``key``."""
+    _choice(f"{key}.method", node.method, eha.ensemble.SAMPLING_METHODS)
+    if node.load is not None and len(node.load) != 2:
+        raise ValueError(f"{key}.load must be [low, high] in N or null, got {list(node.load)}")
+    try:
+        return eha.PlantEnsemble(n_plants=int(node.n_plants), spread=dict(node.spread),
+                                 load=None if node.load is None else tuple(node.load),
+                                 seed=int(node.seed), method=str(node.method))
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("ensemble.", f"{key}.", 1)) from None
 
 
 def build_controller(cfg: DictConfig) -> eha.SlidingModeController:
@@ -144,7 +222,9 @@ def build_controller(cfg: DictConfig) -> eha.SlidingModeController:
     if extra:
         raise ValueError(f"controller.bounds has unknown gains {extra}; valid: {list(eha.GAIN_NAMES)}")
     return eha.CONTROLLERS[c.name](bounds=bounds, disturbance_feedforward=bool(c.disturbance_feedforward),
-                                   phi=float(c.phi), pressure_floor=float(c.pressure_floor))
+                                   phi=float(c.phi), pressure_floor=float(c.pressure_floor),
+                                   load_estimate_factor=float(c.load_estimate_factor),
+                                   sample_time=None if c.sample_time is None else float(c.sample_time))
 
 
 def algo_options(cfg: DictConfig) -> dict[str, float]:
@@ -170,9 +250,17 @@ def validate(cfg: DictConfig, *, command: str = "run") -> None:
     _integer_at_least("seed", cfg.seed, 0)
     if not str(cfg.name) or "/" in str(cfg.name):
         raise ValueError(f"name must be a non-empty folder name without '/', got {cfg.name!r}")
-    build_scenario(cfg)
+    scenario = build_scenario(cfg)
     controller = build_controller(cfg)
+    eha.simulator.check_timing(scenario, controller)
     algo_options(cfg)
+    _choice("objective", cfg.objective, OBJECTIVES)
+    if not (0.0 < float(cfg.cvar_level) < 1.0):
+        raise ValueError(f"cvar_level must be in (0, 1) (the share of plants below the tail), got {cfg.cvar_level!r}")
+    build_ensemble(cfg.ensemble, "ensemble")
+    build_ensemble(cfg.validation, "validation")
+    for i, stress in enumerate(cfg.validation.stress):
+        stressed(scenario, controller, stress, f"validation.stress[{i}]")
     if command == "evaluate":
         if cfg.gains is None:
             raise ValueError(f"gains is required for evaluate: gains=[c1,c2,Q,K] for {controller.name}")
@@ -181,13 +269,54 @@ def validate(cfg: DictConfig, *, command: str = "run") -> None:
             raise ValueError(f"gains must be 4 finite numbers [c1,c2,Q,K], got {gains}")
 
 
+def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stress: DictConfig,
+             key: str = "stress") -> tuple[eha.Scenario, eha.SlidingModeController]:
+    """The scenario and controller of a stress condition: the job's own, with the condition's
+    non-null keys in place (``sample_time: 0`` is continuous control)."""
+    changes: dict[str, Any] = {}
+    if stress.sample_time is not None:
+        changes["sample_time"] = None if float(stress.sample_time) == 0.0 else float(stress.sample_time)
+    if stress.load_estimate_factor is not None:
+        changes["load_estimate_factor"] = float(stress.load_estimate_factor)
+    try:
+        controller = dataclasses.replace(controller, **changes) if changes else controller
+        if stress.load is not None:
+            scenario = dataclasses.replace(scenario, load=build_load(stress.load))
+        eha.simulator.check_timing(scenario, controller)
+    except ValueError as exc:
+        raise ValueError(f"{key}: {exc}") from None
+    return scenario, controller
+
+
+# Keys added after results were first published, with the value that reproduces them: at that
+# value a key is left out of the hash, so existing results keep their hash (and are reused).
+_NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0}
+
+
 def job_config(cfg: DictConfig) -> dict[str, Any]:
-    """The resolved config that determines a job's result (no hydra, no bookkeeping keys)."""
+    """The resolved config that determines a job's result (no hydra, no bookkeeping keys).
+
+    ``validation`` is left out (it scores the result, it does not change it), and so are the
+    assumption axes at the values that reproduce the paper-literal runs: the nominal
+    objective (then ``ensemble`` and ``cvar_level`` are unused), a constant load, continuous
+    control, exact load knowledge.
+    """
     container = OmegaConf.to_container(
         OmegaConf.masked_copy(cfg, [k for k in cfg.keys() if k != "hydra"]), resolve=True)
     assert isinstance(container, dict)
-    for key in ("force", "gains", "name", "experiment", "budget"):
+    for key in ("force", "gains", "name", "experiment", "budget", "validation"):
         container.pop(key, None)
+    if container.get("objective") == "nominal":
+        for key in ("objective", "ensemble", "cvar_level"):
+            container.pop(key, None)
+    elif container.get("objective") != "cvar":
+        container.pop("cvar_level", None)
+    if (container.get("load") or {}).get("kind") == "constant":
+        container.pop("load", None)
+    for (section, key), neutral in _NEUTRAL.items():
+        node = container.get(section)
+        if isinstance(node, dict) and key in node and node[key] == neutral:
+            node.pop(key)
     return container
 
 

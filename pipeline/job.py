@@ -13,10 +13,12 @@ from omegaconf import DictConfig
 import eha
 from eha.optim import minimize
 
-from .config import algo_options, build_controller, build_scenario, config_hash, job_config
+from .config import algo_options, build_controller, build_ensemble, build_scenario, config_hash, job_config
 from .io import atomic_path, atomic_write_json
+from .objective import aggregate
 from .recording import JobRecorder
 from .results import is_up_to_date, load_result
+from .validation import bound_limited, spec, validate_gains
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +54,29 @@ def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest:
         "config": job_config(cfg),
         "scenario": {"duration": float(cfg.duration), "sample_time": float(cfg.sample_time),
                      "reference": cfg.reference.kind},
+        "objective": {"kind": str(cfg.objective),
+                      "level": float(cfg.cvar_level) if cfg.objective == "cvar" else None,
+                      "n_plants": int(cfg.ensemble.n_plants) if cfg.objective != "nominal" else None},
     }
+
+
+def _add_validation(result: dict[str, Any], cfg: DictConfig, scenario: eha.Scenario,
+                    controller: eha.SlidingModeController) -> dict[str, Any]:
+    """``result`` with its best gains' bound-limited list, validation and stress scores."""
+    gains = np.array([result["best_gains"][g] for g in controller.gain_names])
+    validation, stress = validate_gains(cfg, scenario, controller, gains)
+    out = result | {"bound_limited": bound_limited(result["best_gains"], result["bounds"]),
+                    "validation": validation}
+    if stress:
+        out["stress"] = stress
+    else:
+        out.pop("stress", None)
+    return out
+
+
+def _validation_is_current(result: dict[str, Any], cfg: DictConfig) -> bool:
+    v = result.get("validation")
+    return isinstance(v, dict) and v.get("spec") == spec(cfg) and "bound_limited" in result
 
 
 def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
@@ -80,6 +104,12 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
         log.info("up to date, skipped: %s", job_dir)
         result = load_result(job_dir / "result.json")
         assert result is not None
+        if not _validation_is_current(result, cfg):
+            # scored afresh (a result from before validation existed, or another validation
+            # config); the tuning itself is kept
+            result = _add_validation(result, cfg, scenario, controller)
+            atomic_write_json(job_dir / "result.json", result)
+            log.info("validation updated: %s", job_dir / "result.json")
         return result | {"skipped": True}
 
     # An old result stays until the new one replaces it: nothing computed is lost if this run
@@ -89,6 +119,7 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
     started = time.perf_counter()
     try:
         result |= _tune(cfg, scenario, controller, job_dir)
+        result = _add_validation(result, cfg, scenario, controller)
         result["status"], result["error"] = "ok", None
     except (Exception, MemoryError) as exc:  # noqa: BLE001 - recorded, the sweep goes on
         if isinstance(exc, AllDiverged):
@@ -109,11 +140,20 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
     algo, iterations = cfg.algo.name, int(cfg.iterations)
     options = algo_options(cfg)
     counts = {"diverged": 0}
+    if cfg.objective == "nominal":
+        def objective(gains: np.ndarray) -> np.ndarray:
+            batch = eha.sse_batch(scenario, controller, gains)
+            counts["diverged"] += int(batch.diverged.sum())
+            return batch.sse
+    else:
+        # the same plants for every controller, algorithm and seed (common random numbers)
+        members = build_ensemble(cfg.ensemble, "ensemble").draw(scenario.plant, scenario.disturbance)
 
-    def objective(gains: np.ndarray) -> np.ndarray:
-        batch = eha.sse_batch(scenario, controller, gains)
-        counts["diverged"] += int(batch.diverged.sum())
-        return batch.sse
+        def objective(gains: np.ndarray) -> np.ndarray:
+            batch = eha.sse_ensemble(scenario, controller, gains, members)
+            cost = aggregate(batch.sse, str(cfg.objective), float(cfg.cvar_level))
+            counts["diverged"] += int(np.sum(~np.isfinite(cost)))
+            return cost
 
     with JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name,
                      gain_names=controller.gain_names, bounds=controller.bounds_array()) as recorder:
@@ -140,9 +180,11 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
         "options": options,
         "best_gains": dict(zip(controller.gain_names, map(float, opt.x))),
         "best_sse": float(opt.fun),
+        "nominal_sse": float(traj.sse) if traj.status == "ok" else None,
         "metrics": metrics,
         "history": [float(v) for v in opt.history],
         "evaluations": int(opt.nfev),
         "diverged_evaluations": counts["diverged"],
         "message": opt.message,
+        **({} if cfg.objective == "nominal" else {"ensemble_digest": members.digest()}),
     }

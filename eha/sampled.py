@@ -124,8 +124,9 @@ def integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, s
             segment += 1
         k1 = _plant(t, y, u, base_load, lp, p)
         while True:
-            # samples at t (the start of the interval, or reached inside it)
-            while next_sample < n_samples and next_sample * sample_time <= t + tol:
+            # samples at t, the start of the interval or a stop inside it (one at its end
+            # belongs to the next interval, which holds the next input)
+            while next_sample < n_samples and next_sample * sample_time <= t + tol and t < t_next - tol:
                 e = y[0] - r_samples[next_sample]
                 sse += e * e
                 if store:

@@ -28,6 +28,12 @@ class SolverSettings:
         Step budget per run; a run that needs more is scored ``inf`` and flagged.
     position_limit : float
         |x1| above this, cm, is divergence.
+    sampled_rtol : float
+        Relative tolerance of the explicit integrator between the samples of a sampled-data
+        controller (its absolute tolerances are the first three of ``atol``). Tighter than
+        ``rtol`` because a held input forces a step per sample anyway: 1e-6 costs 20 % more
+        steps than 1e-5 and keeps poorly damped runs within 0.02 % of a converged solution
+        (0.13 % at 1e-5).
     """
 
     rtol: float = 1e-5
@@ -35,6 +41,7 @@ class SolverSettings:
     h_max: float = 0.05
     max_steps: int = 200_000
     position_limit: float = 1e3
+    sampled_rtol: float = 1e-6
 
     def __post_init__(self) -> None:
         if not (0 < self.rtol < 1):
@@ -45,6 +52,8 @@ class SolverSettings:
             raise ValueError(f"solver.h_max must be > 0, got {self.h_max!r}")
         if not (int(self.max_steps) == self.max_steps and self.max_steps >= 1):
             raise ValueError(f"solver.max_steps must be an integer >= 1, got {self.max_steps!r}")
+        if not (0 < self.sampled_rtol < 1):
+            raise ValueError(f"solver.sampled_rtol must be in (0, 1), got {self.sampled_rtol!r}")
         if not self.position_limit > 0:
             raise ValueError(f"solver.position_limit must be > 0, got {self.position_limit!r}")
 

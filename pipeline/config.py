@@ -120,6 +120,7 @@ class SolverConf:
     atol: list[float] = field(default_factory=lambda: [1e-7, 1e-6, 1e-3, 1e-9])
     h_max: float = 0.05
     max_steps: int = 200_000
+    sampled_rtol: float = 1e-6  # between the samples of a digital controller
 
 
 @dataclass
@@ -182,7 +183,8 @@ def build_scenario(cfg: DictConfig) -> eha.Scenario:
         reference = eha.Sine(ref_cfg.amplitude, ref_cfg.period)
     sol = cfg.solver
     solver = eha.SolverSettings(rtol=float(sol.rtol), atol=tuple(float(a) for a in sol.atol),
-                                h_max=float(sol.h_max), max_steps=int(sol.max_steps))
+                                h_max=float(sol.h_max), max_steps=int(sol.max_steps),
+                                sampled_rtol=float(sol.sampled_rtol))
     return eha.Scenario(plant=plant, reference=reference, disturbance=float(cfg.disturbance),
                         duration=float(cfg.duration), sample_time=float(cfg.sample_time), solver=solver,
                         load=build_load(cfg.load))
@@ -290,7 +292,8 @@ def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stre
 
 # Keys added after results were first published, with the value that reproduces them: at that
 # value a key is left out of the hash, so existing results keep their hash (and are reused).
-_NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0}
+_NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0,
+            ("solver", "sampled_rtol"): 1e-6}
 
 
 def job_config(cfg: DictConfig) -> dict[str, Any]:

@@ -1,5 +1,6 @@
-# dvc repro: the paper's grid and the disturbance study (10 seeds each) -> Tables II/III ->
-# Figures 2-4, heat maps, convergence -> the report that tests the paper's claims.
+# dvc repro: the paper's grid and the disturbance study (10 seeds each), the fair comparison and
+# the robustness study (10 seeds each) -> Tables II/III -> Figures 2-4, heat maps, convergence
+# -> the report that tests the paper's claims under each set of assumptions.
 stages:
   grid:
     cmd: python -m pipeline run experiment=grid
@@ -10,6 +11,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/objective.py
+      - pipeline/validation.py
       - pipeline/results.py
       - pipeline/recording.py
       - pipeline/io.py
@@ -33,6 +36,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/objective.py
+      - pipeline/validation.py
       - pipeline/results.py
       - pipeline/recording.py
       - pipeline/io.py
@@ -46,6 +51,57 @@ stages:
           - hydra.sweeper.params
     outs:
       - outputs/disturbances:
+          persist: true
+  fair:
+    cmd: python -m pipeline run experiment=fair
+    deps:
+      - eha
+      - conf
+      - pipeline/__main__.py
+      - pipeline/config.py
+      - pipeline/sweep.py
+      - pipeline/job.py
+      - pipeline/objective.py
+      - pipeline/validation.py
+      - pipeline/results.py
+      - pipeline/recording.py
+      - pipeline/io.py
+    params:
+      - conf/config.yaml:
+          - duration
+          - sample_time
+          - ensemble
+          - validation
+      - conf/experiment/fair.yaml:
+          - objective
+          - hydra.sweeper.params
+    outs:
+      - outputs/fair:
+          persist: true
+  robustness:
+    cmd: python -m pipeline run experiment=robustness
+    deps:
+      - eha
+      - conf
+      - pipeline/__main__.py
+      - pipeline/config.py
+      - pipeline/sweep.py
+      - pipeline/job.py
+      - pipeline/objective.py
+      - pipeline/validation.py
+      - pipeline/results.py
+      - pipeline/recording.py
+      - pipeline/io.py
+    params:
+      - conf/config.yaml:
+          - duration
+          - sample_time
+          - validation
+      - conf/experiment/robustness.yaml:
+          - validation.stress
+          - hydra.sweeper.params
+    outs:
+      - outputs/robustness:
           persist: true
   tables:
     cmd: python -m pipeline tables outputs/grid --out outputs/tables --metrics outputs/metrics.json
@@ -66,12 +122,15 @@ stages:
     outs:
       - outputs/figures
   report:
-    cmd: python -m pipeline report outputs/grid outputs/disturbances --out outputs/report
+    cmd: python -m pipeline report outputs/grid outputs/disturbances --fair outputs/fair --robustness
+      outputs/robustness --out outputs/report
     deps:
       - pipeline/report.py
       - pipeline/tables.py
       - pipeline/data
       - outputs/grid
       - outputs/disturbances
+      - outputs/fair
+      - outputs/robustness
     outs:
       - outputs/report

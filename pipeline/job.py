@@ -108,6 +108,9 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
             # scored afresh (a result from before validation existed, or another validation
             # config); the tuning itself is kept
             result = _add_validation(result, cfg, scenario, controller)
+            if "objective" not in result:  # written before objectives existed: nominal
+                result |= {"objective": _base_result(cfg, controller, digest)["objective"],
+                           "nominal_sse": result["best_sse"]}
             atomic_write_json(job_dir / "result.json", result)
             log.info("validation updated: %s", job_dir / "result.json")
         return result | {"skipped": True}

@@ -25,7 +25,8 @@ USAGE = """usage:
   python -m pipeline evaluate 'gains=[c1,c2,Q,K]' [KEY=VALUE ...]   simulate one gain set
   python -m pipeline tables DIR... [--out outputs/tables] [--metrics FILE.json]   Tables II/III
   python -m pipeline figures DIR... [--out outputs/figures]  Figures 2-4, convergence, heat maps
-  python -m pipeline report DIR... [--out outputs/report]    the paper's claims tested over seeds
+  python -m pipeline report DIR... [--fair DIR...] [--robustness DIR...] [--out outputs/report]
+                                                        the paper's claims tested over seeds
   python -m pipeline run --help                         every config key and group
 """
 
@@ -126,10 +127,27 @@ def main(argv: list[str] | None = None) -> int:
         dirs, out = _split_out(rest, "outputs/figures")
         return figures.main([Path(d) for d in dirs], out)
     if command == "report":
+        import argparse
+
         from . import report
 
-        dirs, out = _split_out(rest, "outputs/report")
-        return report.main([Path(d) for d in dirs], out)
+        parser = argparse.ArgumentParser(
+            prog="python -m pipeline report",
+            description="Test the paper's claims over seeds under each set of assumptions; writes "
+                        "report.md, claims.csv, comparisons.csv, claims_matrix.csv, stress.csv, ...")
+        parser.add_argument("dirs", nargs="+", type=Path, metavar="DIR",
+                            help="paper-literal job folders (the grid and disturbance sweeps)")
+        parser.add_argument("--fair", nargs="+", type=Path, default=[], metavar="DIR",
+                            help="fair-comparison job folders: the 'fair' and 'fair, held-out' sets")
+        parser.add_argument("--robustness", nargs="+", type=Path, default=[], metavar="DIR",
+                            help="robustness job folders: the 'robust' set and the robustness section")
+        parser.add_argument("--out", type=Path, default=Path("outputs/report"), metavar="DIR",
+                            help="output folder (default: %(default)s)")
+        try:
+            ns = parser.parse_args(rest)
+        except SystemExit as exc:  # --help (0) or a usage error (2): a status, not an exception
+            return int(exc.code or 0)
+        return report.main(ns.dirs, ns.out, fair=ns.fair, robustness=ns.robustness)
     print(f"error: unknown command {command!r}; valid commands: run, evaluate, tables, figures, report\n\n{USAGE}",
           file=sys.stderr)
     return 2

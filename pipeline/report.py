@@ -1,12 +1,20 @@
 """Reproduction report: the paper's conclusions tested over seeds.
 
-``python -m pipeline report DIR... [--out DIR]`` collects the job results under ``DIR...``
-(see :func:`pipeline.tables.collect_results`), removes duplicate jobs (same
+``python -m pipeline report DIR... [--fair DIR...] [--robustness DIR...] [--out DIR]``
+collects the job results under ``DIR...`` (the paper-literal grid and disturbance folders;
+see :func:`pipeline.tables.collect_results`), removes duplicate jobs (same
 ``config_hash``), and writes ``report.md`` with the modelling assumptions read from the
 jobs' configs, Tables II/III beside the paper's, a claims table (one-sided Mann-Whitney U
 tests over seeds, Holm-corrected within a claim), the disturbance study, and the list of
-every input used with its package version and config hash. ``claims.csv``,
-``comparisons.csv``, ``disturbance.csv`` and the embedded PNG figures are written beside it.
+every input used with its package version and config hash.
+
+The verdicts rest on assumptions the paper never printed, so the same claims are also run
+on other *sets of assumptions* (:data:`SETS`): the ``--fair`` jobs scored by their tuning
+objective and by the held-out validation ensemble, and the ``--robustness`` jobs scored on
+that ensemble. The claims matrix puts the verdicts side by side and says, claim by claim,
+which survive which assumptions; comparisons whose cells sit on the gain bounds are
+flagged. ``claims.csv``, ``comparisons.csv``, ``claims_matrix.csv``, ``disturbance.csv``,
+``stress.csv``, ``inputs.csv`` and the embedded PNG figures are written beside it.
 
 The output is deterministic: rows are sorted, floats have fixed formats, no timestamps,
 PNGs carry no date metadata; every file is written atomically.
@@ -19,7 +27,7 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -30,7 +38,8 @@ from pipeline import tables
 from pipeline.figures import _color, _finish_panel, _label, _panels, _save
 from pipeline.io import atomic_write_text
 
-__all__ = ["ALPHA", "MIN_SEEDS", "REL_RANGE_THRESHOLD", "build_report", "main"]
+__all__ = ["ALPHA", "MIN_SEEDS", "REL_RANGE_THRESHOLD", "SETS", "AssumptionSet", "claims", "claims_matrix",
+           "survival_sentences", "stress_summary", "build_report", "main"]
 
 #: Significance level of every test.
 ALPHA = 0.05
@@ -44,11 +53,48 @@ DISTURBANCE_BUDGET = (15, 30)
 TABLE3_BUDGET = (15, 30)
 
 HOLDS, FAILS, INCONCLUSIVE = "holds", "does not hold", "inconclusive"
-CLAIM_COLUMNS = ["claim", "statement", "test", "n", "statistic", "p_value", "effect_size", "verdict", "detail"]
+DECIDED_BY_BOUNDS = "decided by the bounds"
+CLAIM_COLUMNS = ["claim", "statement", "test", "n", "statistic", "p_value", "effect_size", "verdict", "detail",
+                 "decided_by_bounds"]
 COMPARISON_COLUMNS = ["claim", "comparison", "metric", "n_x", "n_y", "median_x", "median_y", "U",
-                      "p_raw", "p_holm", "p_raw_reverse", "p_holm_reverse", "effect_size"]
-INPUT_COLUMNS = ["job_dir", "controller", "algo", "variant", "particles", "iterations", "disturbance",
+                      "p_raw", "p_holm", "p_raw_reverse", "p_holm_reverse", "effect_size", "bound_limited"]
+INPUT_COLUMNS = ["given_as", "job_dir", "controller", "algo", "variant", "particles", "iterations", "disturbance",
                  "seed", "best_sse", "version", "config_hash", "used_in"]
+STRESS_SUMMARY_COLUMNS = ["given_as", "controller", "algo", "particles", "iterations", "label", "conditions", "n",
+                          "median_sse", "p90_sse", "unstable_fraction"]
+
+
+class AssumptionSet(NamedTuple):
+    """One column of the claims matrix: which jobs, and which result columns stand for the
+    SSE and the chattering index the claims are tested on."""
+
+    name: str
+    #: the jobs: "paper-literal" (``DIR...``), "fair" (``--fair``) or "robust" (``--robustness``)
+    jobs: str
+    sse: str
+    chattering: str
+    #: names of ``sse`` and ``chattering`` in the comparisons
+    sse_metric: str
+    chattering_metric: str
+    description: str
+
+
+#: How each set of jobs is given on the command line.
+JOBS_OPTION = {"paper-literal": "DIR...", "fair": "--fair", "robust": "--robustness"}
+_CHATTER = "chattering index [V/s]"
+SETS = (
+    AssumptionSet("paper-literal", "paper-literal", "best_sse", "metric_chattering", "SSE", _CHATTER,
+                  "the paper as we read it: tuning SSE on the nominal plant"),
+    AssumptionSet("fair", "fair", "best_sse", "metric_chattering", "SSE (tuning objective)", _CHATTER,
+                  "both controllers without load knowledge, Q, K > 0, digital 1 kHz control, wide boxes, "
+                  "robust objective over a small ensemble; scored by that objective"),
+    AssumptionSet("fair, held-out", "fair", "validation_median_sse", "validation_chattering",
+                  "held-out median SSE", f"held-out {_CHATTER}",
+                  "the fair jobs' best gains scored on the held-out ensemble of perturbed plants"),
+    AssumptionSet("robust", "robust", "validation_median_sse", "validation_chattering",
+                  "held-out median SSE", f"held-out {_CHATTER}",
+                  "paper-literal tuning, best gains scored on the held-out ensemble of perturbed plants"),
+)
 
 STATEMENTS = {
     1: "MSMC reaches a lower SSE than CSMC for every algorithm and budget of Table II",
@@ -103,10 +149,27 @@ def deduplicate(results: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 
 def _cell(sel: pd.DataFrame, c: str, a: str, budget: tuple[int, int], column: str = "best_sse") -> np.ndarray:
-    m = ((sel["controller"] == c) & (sel["algo"] == a) & (sel["particles"] == budget[0])
-         & (sel["iterations"] == budget[1]))
-    v = sel.loc[m, column].to_numpy(dtype=float)
-    return np.sort(v[np.isfinite(v)])
+    """Sorted values of ``column`` over the seeds of one cell. NaN (absent, e.g. an old job
+    without validation) is dropped; inf (unstable plants) is kept: it ranks worst."""
+    v = tables._cell_rows(sel, c, a, *budget)[column].to_numpy(dtype=float)
+    return np.sort(v[~np.isnan(v)])
+
+
+def _bound_text(sel: pd.DataFrame, cells: Sequence[tuple[str, str, tuple[int, int]]]) -> str:
+    """``"<cell>: <gains>"`` for each bound-limited cell among ``cells``, "" when none is."""
+    parts = []
+    for c, a, b in cells:
+        gains = tables.bound_limited_gains(tables._cell_rows(sel, c, a, *b))
+        if gains:
+            parts.append(f"{_name(c, a)} {_b(b)}: {', '.join(gains)}")
+    return "; ".join(parts)
+
+
+def _decided_by_bounds(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """Comparisons significant either way (Holm) with a bound-limited side: where the box
+    was drawn, not the controller, may be what they measure."""
+    return [r["comparison"] for r in rows
+            if r["bound_limited"] and (r["p_holm"] < ALPHA or r["p_holm_reverse"] < ALPHA)]
 
 
 def _budgets(sel: pd.DataFrame, c: str | None = None, a: str | None = None) -> list[tuple[int, int]]:
@@ -163,10 +226,13 @@ def _n_text(ns: Sequence[int]) -> str:
 
 
 def _claim(number: int, test: str, ns: Sequence[int], statistic: str, p: float, effect: str,
-           verdict: str, detail: str) -> dict[str, Any]:
+           verdict: str, detail: str, comparisons: Sequence[dict[str, Any]] = ()) -> dict[str, Any]:
+    decided = _decided_by_bounds(comparisons)
+    if decided:
+        detail += f"; {DECIDED_BY_BOUNDS}: " + ", ".join(decided)
     return {"claim": number, "statement": STATEMENTS[number], "test": test, "n": _n_text(ns),
             "statistic": statistic, "p_value": p, "effect_size": effect, "verdict": verdict,
-            "detail": detail}
+            "detail": detail, "decided_by_bounds": bool(decided)}
 
 
 def _pairwise_claim(number: int, sel: pd.DataFrame, pairs: list[tuple[str, tuple, tuple]],
@@ -176,6 +242,7 @@ def _pairwise_claim(number: int, sel: pd.DataFrame, pairs: list[tuple[str, tuple
     Cells are (controller, algo, budget). Holds when every Holm-adjusted one-sided p < ALPHA,
     does not hold when any comparison is significant the other way (Holm-adjusted), else
     inconclusive; missing cells -> missing, fewer than MIN_SEEDS seeds -> inconclusive.
+    Each comparison names its bound-limited cells (``bound_limited``).
     """
     test = "Mann-Whitney U, one-sided (scipy.stats.mannwhitneyu)" + (", Holm" if len(pairs) > 1 else "")
     samples = [(lab, _cell(sel, *cx, column=column), _cell(sel, *cy, column=column), cx, cy)
@@ -188,10 +255,10 @@ def _pairwise_claim(number: int, sel: pd.DataFrame, pairs: list[tuple[str, tuple
                       f"missing (no data for {', '.join(missing)})", f"{metric}; cells needed: "
                       + "; ".join(lab for lab, *_ in samples)), []
     rows = []
-    for lab, x, y, _, _ in samples:
+    for lab, x, y, cx, cy in samples:
         rows.append({"claim": number, "comparison": lab, "metric": metric, "n_x": len(x), "n_y": len(y),
                      "median_x": float(np.median(x)), "median_y": float(np.median(y)),
-                     **compare_less(x, y)})
+                     **compare_less(x, y), "bound_limited": _bound_text(sel, (cx, cy))})
     for key in ("p_raw", "p_raw_reverse"):
         adj = holm([r[key] for r in rows])
         for r, a in zip(rows, adj, strict=True):
@@ -210,17 +277,20 @@ def _pairwise_claim(number: int, sel: pd.DataFrame, pairs: list[tuple[str, tuple
     reversed_ = [r["comparison"] for r in rows if r["median_x"] > r["median_y"]]
     if reversed_:
         detail += f"; median order reversed in {len(reversed_)}/{len(rows)}"
-    return _claim(number, test, ns, stat, p_max, effect, verdict, detail), rows
+    return _claim(number, test, ns, stat, p_max, effect, verdict, detail, rows), rows
 
 
-def claim2(sel: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def claim2(sel: pd.DataFrame, column: str = "best_sse",
+           metric: str = "SSE") -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Claim 2 on ``column``: relative range of the MSMC-PSO medians over the Table II budgets
+    and a Kruskal-Wallis test (no pairwise comparisons)."""
     test = "Kruskal-Wallis H (scipy.stats.kruskal) + relative range of medians"
-    cells = {b: _cell(sel, "msmc", "pso", b) for b in tables.PAPER_BUDGETS}
+    cells = {b: _cell(sel, "msmc", "pso", b, column) for b in tables.PAPER_BUDGETS}
     ns = sorted({len(v) for v in cells.values()})
     missing = [f"MSMC-PSO {_b(b)}" for b, v in cells.items() if len(v) == 0]
     if missing:
         return _claim(2, test, [n for n in ns if n], "-", math.nan, "-",
-                      f"missing (no data for {', '.join(missing)})", "SSE over the Table II budgets"), []
+                      f"missing (no data for {', '.join(missing)})", f"{metric} over the Table II budgets"), []
     med = [float(np.median(v)) for v in cells.values()]
     rel = (max(med) - min(med)) / min(med) if min(med) > 0 else math.inf
     try:
@@ -236,19 +306,22 @@ def claim2(sel: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         verdict = FAILS
     else:
         verdict = INCONCLUSIVE
-    detail = ("medians " + ", ".join(f"{_b(b)} {_f4(m)}" for b, m in zip(cells, med, strict=True))
+    detail = (f"{metric} medians " + ", ".join(f"{_b(b)} {_f4(m)}" for b, m in zip(cells, med, strict=True))
               + f"; threshold: relative range < {REL_RANGE_THRESHOLD:.0%} and KW not significant")
     return _claim(2, test, ns, f"H {_g(h)}", p, f"relative range {_g(rel)}", verdict, detail), []
 
 
-def claim6(sel: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def claim6(sel: pd.DataFrame, column: str = "best_sse",
+           metric: str = "SSE") -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Claim 6 on ``column`` among the MSMC-PSOGSA budgets present: the lowest-median budget
+    against (15, 30), or (15, 30) against the runner-up when it is the lowest."""
     test = "Mann-Whitney U, one-sided (scipy.stats.mannwhitneyu)"
-    budgets = _budgets(sel, "msmc", "psogsa")
+    budgets = [b for b in _budgets(sel, "msmc", "psogsa") if len(_cell(sel, "msmc", "psogsa", b, column))]
     if TABLE3_BUDGET not in budgets:
         return _claim(6, test, [], "-", math.nan, "-",
                       f"missing (no data for MSMC-PSOGSA {_b(TABLE3_BUDGET)})",
                       f"budgets present: {', '.join(map(_b, budgets)) or 'none'}"), []
-    cells = {b: _cell(sel, "msmc", "psogsa", b) for b in budgets}
+    cells = {b: _cell(sel, "msmc", "psogsa", b, column) for b in budgets}
     ns = sorted({len(v) for v in cells.values()})
     if len(budgets) < 2:
         return _claim(6, test, ns, "-", math.nan, "-", "missing (no data for a second budget)",
@@ -261,8 +334,9 @@ def claim6(sel: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     else:
         other = best
         x, y, lab = cells[best], cells[TABLE3_BUDGET], f"lowest-median {_b(best)} < {_b(TABLE3_BUDGET)}"
-    r = {"claim": 6, "comparison": f"MSMC-PSOGSA {lab}", "metric": "SSE", "n_x": len(x), "n_y": len(y),
-         "median_x": float(np.median(x)), "median_y": float(np.median(y)), **compare_less(x, y)}
+    r = {"claim": 6, "comparison": f"MSMC-PSOGSA {lab}", "metric": metric, "n_x": len(x), "n_y": len(y),
+         "median_x": float(np.median(x)), "median_y": float(np.median(y)), **compare_less(x, y),
+         "bound_limited": _bound_text(sel, [("msmc", "psogsa", b) for b in sorted({other, TABLE3_BUDGET})])}
     r["p_holm"], r["p_holm_reverse"] = r["p_raw"], r["p_raw_reverse"]
     if min(ns) < MIN_SEEDS:
         verdict = f"inconclusive (n < {MIN_SEEDS})"
@@ -275,29 +349,45 @@ def claim6(sel: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     detail = (f"lowest median at {_b(best)} of {len(budgets)} budgets; test: {lab}"
               + ("" if best == TABLE3_BUDGET else " (a significant result refutes the claim)"))
     return _claim(6, test, ns, f"U {_g(r['U'])}", r["p_raw"], f"r {_g(r['effect_size'])}", verdict,
-                  detail), [r]
+                  detail, [r]), [r]
 
 
-def claims(sel: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Claims 1-6 on the paper slice ``sel``: (claims table, per-comparison table)."""
+def claims(sel: pd.DataFrame, aset: AssumptionSet = SETS[0]) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Claims 1-6 on a paper slice, tested on one set's SSE and chattering columns.
+
+    Parameters
+    ----------
+    sel : pandas.DataFrame
+        Successful, deduplicated jobs at the paper's disturbance and one variant.
+    aset : AssumptionSet
+        Gives the columns (``aset.sse``, ``aset.chattering``) and how comparisons name them;
+        default the paper-literal set (``best_sse``, ``metric_chattering``).
+
+    Returns
+    -------
+    tuple[pandas.DataFrame, pandas.DataFrame]
+        The claims (:data:`CLAIM_COLUMNS`) and every comparison behind them
+        (:data:`COMPARISON_COLUMNS`).
+    """
     B = tables.PAPER_BUDGETS
+    sse, metric = aset.sse, aset.sse_metric
     out = []
     out.append(_pairwise_claim(1, sel, [
         (f"{tables.DISPLAY[a]} {_b(b)}: MSMC < CSMC", ("msmc", a, b), ("csmc", a, b))
-        for a in tables.ALGOS for b in B]))
-    out.append(claim2(sel))
+        for a in tables.ALGOS for b in B], sse, metric))
+    out.append(claim2(sel, sse, metric))
     out.append(_pairwise_claim(3, sel, [
         (f"MSMC {_b(b)}: {tables.DISPLAY[a]} < GSA", ("msmc", a, b), ("msmc", "gsa", b))
-        for b in B for a in ("pso", "psogsa")]))
+        for b in B for a in ("pso", "psogsa")], sse, metric))
     pairs4 = [(f"MSMC-PSOGSA {_b(b)} < {_b(B[0])}", ("msmc", "psogsa", b), ("msmc", "psogsa", B[0]))
               for b in B[1:]]
     pairs4 += [(f"MSMC {_b(b)}: PSOGSA < {tables.DISPLAY[a]}", ("msmc", "psogsa", b), ("msmc", a, b))
                for b in B[1:] for a in ("pso", "gsa")]
-    out.append(_pairwise_claim(4, sel, pairs4))
+    out.append(_pairwise_claim(4, sel, pairs4, sse, metric))
     out.append(_pairwise_claim(5, sel, [
         (f"MSMC {_b(b)}: PSOGSA < PSO (chattering)", ("msmc", "psogsa", b), ("msmc", "pso", b))
-        for b in B], column="metric_chattering", metric="chattering index [V/s]"))
-    out.append(claim6(sel))
+        for b in B], column=aset.chattering, metric=aset.chattering_metric))
+    out.append(claim6(sel, sse, metric))
     claim_rows = [c for c, _ in out]
     comp_rows = [r for _, rs in out for r in rs]
     return (pd.DataFrame(claim_rows, columns=CLAIM_COLUMNS),
@@ -335,11 +425,12 @@ def disturbance_summary(part: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["controller", "algo", "disturbance", "n", "median", "q1", "q3", "min", "max"])
 
 
-def advantage_trend(part: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+def advantage_trend(part: pd.DataFrame, column: str = "best_sse") -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Claim 7: per algorithm, Spearman's rho of the per-(disturbance, seed) advantage
-    CSMC SSE - MSMC SSE (seeds paired) against the disturbance, one-sided (grows), Holm over
-    algorithms. Holds if significant for every algorithm, does not hold if any is
-    significantly decreasing; needs >= 2 disturbances and >= MIN_SEEDS pairs each."""
+    CSMC SSE - MSMC SSE (seeds paired; SSE = ``column``, seeds without it dropped) against
+    the disturbance, one-sided (grows), Holm over algorithms. Holds if significant for every
+    algorithm, does not hold if any is significantly decreasing; needs >= 2 disturbances and
+    >= MIN_SEEDS pairs each."""
     test = "Spearman rho, one-sided (scipy.stats.spearmanr), Holm over algorithms"
     algos = [a for a in tables.ALGOS if a in set(part["algo"])] + sorted(set(part["algo"]) - set(tables.ALGOS))
     per: list[dict[str, Any]] = []
@@ -348,8 +439,8 @@ def advantage_trend(part: pd.DataFrame) -> tuple[dict[str, Any], list[dict[str, 
         # one job per (controller, disturbance, seed): the first by job_dir if several remain
         g = part[part["algo"] == a].sort_values("job_dir", kind="stable").drop_duplicates(
             ["controller", "disturbance", "seed"], keep="first")
-        m = g[g["controller"] == "msmc"].set_index(["disturbance", "seed"])["best_sse"]
-        c = g[g["controller"] == "csmc"].set_index(["disturbance", "seed"])["best_sse"]
+        m = g[g["controller"] == "msmc"].set_index(["disturbance", "seed"])[column].dropna()
+        c = g[g["controller"] == "csmc"].set_index(["disturbance", "seed"])[column].dropna()
         both = sorted(set(m.index) & set(c.index))
         if not both:
             missing.append(f"paired MSMC/CSMC {tables.DISPLAY.get(a, a)}")
@@ -490,9 +581,134 @@ def assumptions(used: pd.DataFrame) -> tuple[list[tuple[str, str, list[str]]], l
             flat.append((f"algorithm {aname}", f"resolved options.{k}", v))
         for section, k, v in flat:
             seen.setdefault((section, k), set()).add(json.dumps(v, sort_keys=True))
-    order = {"plant": 0, "reference": 1, "scenario": 2, "solver": 3}
-    rows = sorted(seen, key=lambda sk: (order.get(sk[0], 4), sk[0], sk[1]))
+    rows = sorted(seen, key=_assumption_order)
     return [(s, k, sorted(seen[(s, k)])) for s, k in rows], problems
+
+
+def _assumption_order(section_key: tuple[str, str]) -> tuple[int, str, str]:
+    order = {"plant": 0, "reference": 1, "scenario": 2, "solver": 3}
+    return (order.get(section_key[0], 4), *section_key)
+
+
+# ----------------------------------------------------------------------------------------
+# Claims under each set of assumptions
+# ----------------------------------------------------------------------------------------
+class Assessment(NamedTuple):
+    """Claims 1-7 of one assumption set and the slices they were tested on."""
+
+    sel: pd.DataFrame
+    variant: str | None
+    part: pd.DataFrame
+    dbudget: tuple[int, int] | None
+    dwhy: str
+    claims: pd.DataFrame
+    comparisons: pd.DataFrame
+    trend: list[dict[str, Any]]
+
+
+def assess(kept: pd.DataFrame, aset: AssumptionSet) -> Assessment:
+    """Claims 1-6 on the paper slice of ``kept`` and claim 7 on its disturbance study, with
+    ``aset``'s columns; ``kept`` = the set's jobs deduplicated by config hash."""
+    sel, meta = tables.select_slice(kept, tables.PAPER_DISTURBANCE, None)
+    cl, cp = claims(sel, aset)
+    part, dbudget, dwhy = disturbance_slice(tables.successful(kept), meta["variant"])
+    c7, trend = advantage_trend(part, aset.sse)
+    cl = pd.concat([cl, pd.DataFrame([c7], columns=CLAIM_COLUMNS)], ignore_index=True)
+    return Assessment(sel, meta["variant"], part, dbudget, dwhy, cl, cp, trend)
+
+
+_TEST_P = ": test, p"
+_SHORT_TESTS = (("Mann-Whitney", "MWU"), ("Kruskal", "KW + range"), ("Spearman", "Spearman"))
+
+
+def _short_test(test: str) -> str:
+    short = next((s for prefix, s in _SHORT_TESTS if test.startswith(prefix)), test)
+    return short + (" Holm" if "Holm" in test else "")
+
+
+def claims_matrix(per_set: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """The verdict of every claim under every set, side by side.
+
+    Parameters
+    ----------
+    per_set : dict[str, pandas.DataFrame]
+        Set name -> its claims table (:data:`CLAIM_COLUMNS`, claims 1-7 in order), in
+        column order.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``claim``, ``statement``, then per set ``<set>`` (the verdict) and
+        ``<set>: test, p`` (short test name, the claim's p-value and, when a significant
+        comparison involves a bound-limited cell, "decided by the bounds").
+    """
+    names = list(per_set)
+    m = per_set[names[0]][["claim", "statement"]].reset_index(drop=True)
+    for name in names:
+        cl = per_set[name].reset_index(drop=True)
+        m[name] = cl["verdict"]
+        m[name + _TEST_P] = [f"{_short_test(r.test)}, p {_g(r.p_value)}" + (f"; {DECIDED_BY_BOUNDS}" if
+                             r.decided_by_bounds else "") for r in cl.itertuples(index=False)]
+    return m
+
+
+def _matrix_sets(matrix: pd.DataFrame) -> list[str]:
+    return [c for c in matrix.columns[2:] if not c.endswith(_TEST_P)]
+
+
+_PHRASES = {HOLDS: "holds", FAILS: "does not hold", INCONCLUSIVE: "is inconclusive",
+            "missing": "cannot be tested (cells missing)"}
+
+
+def _join(items: Sequence[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def survival_sentences(matrix: pd.DataFrame) -> list[str]:
+    """One sentence per claim saying under which sets it holds, fails, is inconclusive or
+    can't be tested, read from :func:`claims_matrix` (so they never contradict it).
+
+    Sets are grouped by verdict (the text before any parenthesis) in the matrix's column
+    order, and named in italics (set names may contain commas).
+    """
+    sets = _matrix_sets(matrix)
+    out = []
+    for r in matrix.to_dict("records"):
+        groups: dict[str, list[str]] = {}
+        for name in sets:
+            groups.setdefault(r[name].split(" (")[0], []).append(f"*{name}*")
+        if len(groups) == 1 and len(sets) > 1:
+            kind, names = next(iter(groups.items()))
+            text = f"{_PHRASES.get(kind, kind)} under every set of assumptions tested ({_join(names)})"
+        else:
+            text = "; ".join(f"{_PHRASES.get(k, k)} under {_join(v)}" for k, v in groups.items())
+        bounded = [f"*{n}*" for n in sets if r[n + _TEST_P].endswith(DECIDED_BY_BOUNDS)]
+        if bounded:
+            text += f"; {DECIDED_BY_BOUNDS} under {_join(bounded)}"
+        out.append(f"Claim {r['claim']} ({r['statement']}) {text}.")
+    return out
+
+
+def stress_summary(stress: pd.DataFrame) -> pd.DataFrame:
+    """Per jobs x controller x algorithm x budget x stress label: the seeds, and the median
+    over seeds of each job's median SSE, p90 SSE and unstable fraction
+    (:data:`STRESS_SUMMARY_COLUMNS`; ``stress`` = :func:`pipeline.tables.collect_stress` rows
+    with a ``given_as`` column)."""
+    rows = []
+    keys = STRESS_SUMMARY_COLUMNS[:6]
+    for k, g in stress.groupby(keys, sort=True):
+        rows.append({**dict(zip(keys, k, strict=True)), "conditions": "; ".join(sorted(set(g["conditions"]))),
+                     "n": len(g), **{c: tables._median_present(g[c])
+                                     for c in ("median_sse", "p90_sse", "unstable_fraction")}})
+    return pd.DataFrame(rows, columns=STRESS_SUMMARY_COLUMNS)
+
+
+def _stack(frames: dict[str, pd.DataFrame], columns: list[str]) -> pd.DataFrame:
+    """Frames of several sets as one, with a leading ``set`` column (empty ones skipped, as
+    pandas warns about concatenating them)."""
+    parts = [f.assign(set=name) for name, f in frames.items() if len(f)]
+    out = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["set", *columns])
+    return out[["set", *columns]]
 
 
 # ----------------------------------------------------------------------------------------
@@ -512,9 +728,10 @@ def _claims_md(cl: pd.DataFrame) -> str:
 
 def _comparisons_md(cp: pd.DataFrame) -> str:
     header = ["claim", "comparison (x < y)", "metric", "n x", "n y", "median x", "median y", "U",
-              "p", "p Holm", "p reverse", "p reverse Holm", "effect r"]
+              "p", "p Holm", "p reverse", "p reverse Holm", "effect r", "bound limited"]
     rows = [[str(r.claim), r.comparison, r.metric, str(r.n_x), str(r.n_y), _f4(r.median_x), _f4(r.median_y),
-             _g(r.U), _g(r.p_raw), _g(r.p_holm), _g(r.p_raw_reverse), _g(r.p_holm_reverse), _g(r.effect_size)]
+             _g(r.U), _g(r.p_raw), _g(r.p_holm), _g(r.p_raw_reverse), _g(r.p_holm_reverse), _g(r.effect_size),
+             r.bound_limited or "-"]
             for r in cp.itertuples(index=False)]
     return _md(header, rows) if rows else "No comparisons could be computed.\n"
 
@@ -532,32 +749,92 @@ def _seed_summary(sel: pd.DataFrame) -> str:
             + ", ".join(f"{int(k)} seeds: {int(v)} cells" for k, v in dist.items()) + ")")
 
 
-def build_report(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
-    """Write report.md, claims.csv, comparisons.csv, disturbance.csv, inputs.csv and the
-    figures into ``out_dir`` from collected results; return file name -> path."""
+def _used_in(inputs: pd.DataFrame, a: Assessment) -> list[str]:
+    used_claims, used_dist = set(a.sel["job_dir"]), set(a.part["job_dir"])
+    return ["+".join(x for x, u in (("claims", j in used_claims), ("disturbance", j in used_dist)) if u) or "-"
+            for j in inputs["job_dir"]]
+
+
+def _assumption_diff(base: list[tuple[str, str, list[str]]],
+                     other: list[tuple[str, str, list[str]]]) -> list[list[str]]:
+    """Rows (section, key, paper-literal values, other values) where two configs differ."""
+    b, o = ({(s, k): v for s, k, v in rows} for rows in (base, other))
+    keys = sorted(set(b) | set(o), key=_assumption_order)
+    return [[s, k, "; ".join(b.get((s, k), ["-"])), "; ".join(o.get((s, k), ["-"]))]
+            for s, k in keys if b.get((s, k)) != o.get((s, k))]
+
+
+def _jobs_line(label: str, found: pd.DataFrame, dropped: pd.DataFrame, n_used: int) -> str:
+    counts = found["status"].value_counts()
+    return (f"- {label}: {len(found)} jobs found ({int(counts.get('ok', 0))} ok, {int(counts.get('failed', 0))} "
+            f"failed, {int(counts.get('invalid', 0))} invalid); {len(dropped)} duplicate(s) (same config_hash) "
+            f"counted once; {n_used} results used")
+
+
+def build_report(results: pd.DataFrame, out_dir: str | Path, *, fair: pd.DataFrame | None = None,
+                 robustness: pd.DataFrame | None = None) -> dict[str, Path]:
+    """Write the report and its tables into ``out_dir``.
+
+    Parameters
+    ----------
+    results : pandas.DataFrame
+        :func:`pipeline.tables.collect_results` of the paper-literal folders (``DIR...``):
+        the assumptions, Tables II/III, claims, disturbance study and inputs sections.
+    out_dir : str or pathlib.Path
+        Output folder (created if needed).
+    fair, robustness : pandas.DataFrame, optional
+        Collected jobs of ``--fair`` / ``--robustness``; None when not given, and then the
+        sets built on them ("fair", "fair, held-out" / "robust") are not run.
+
+    Returns
+    -------
+    dict[str, pathlib.Path]
+        File name -> path: ``report.md``, ``claims.csv`` and ``comparisons.csv`` (every set
+        run, a leading ``set`` column), ``claims_matrix.csv``, ``disturbance.csv``,
+        ``stress.csv``, ``inputs.csv`` and the figures.
+
+    Notes
+    -----
+    Each set's jobs are deduplicated by config hash on their own: the robustness jobs share
+    hashes with grid jobs on purpose (same tuning, other scoring), so deduplicating across
+    sets would drop them.
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
-    kept, dropped = deduplicate(results)
-    ok = tables.successful(kept)
-    bad = tables.failed_jobs(kept)
-
-    sel, meta = tables.select_slice(kept, tables.PAPER_DISTURBANCE, None)
-    variant = meta["variant"]
-    cl, cp = claims(sel)
-    part, dbudget, dwhy = disturbance_slice(ok, variant)
+    found = {k: v for k, v in (("paper-literal", results), ("fair", fair), ("robust", robustness)) if v is not None}
+    dedup = {k: deduplicate(v) for k, v in found.items()}
+    run = [a for a in SETS if a.jobs in dedup]
+    assessed = {a.name: assess(dedup[a.jobs][0], a) for a in run}
+    kept, dropped = dedup["paper-literal"]
+    base = assessed["paper-literal"]
+    sel, variant, part, dbudget, dwhy = base.sel, base.variant, base.part, base.dbudget, base.dwhy
+    cl, cp, trend = base.claims, base.comparisons, base.trend
+    c7 = cl.iloc[-1].to_dict()
     dsum = disturbance_summary(part)
-    c7, trend = advantage_trend(part)
-    cl = pd.concat([cl, pd.DataFrame([c7], columns=CLAIM_COLUMNS)], ignore_index=True)
 
-    used_claims = set(sel["job_dir"])
-    used_dist = set(part["job_dir"])
-    inputs = ok.copy()
-    inputs["used_in"] = [
-        "+".join(x for x, u in (("claims", j in used_claims), ("disturbance", j in used_dist)) if u) or "-"
-        for j in inputs["job_dir"]]
-    inputs = inputs[INPUT_COLUMNS].sort_values("job_dir", kind="stable", ignore_index=True)
+    # every set of jobs' successful results, with what used them (the first set on those jobs)
+    parts, bad = [], []
+    for jobs, (k, _) in dedup.items():
+        first = next(a for a in run if a.jobs == jobs)
+        inp = tables.successful(k).copy()
+        inp["used_in"] = _used_in(inp, assessed[first.name])
+        parts.append(inp.assign(given_as=JOBS_OPTION[jobs]))
+        bad.append(tables.failed_jobs(k))
+    inputs = pd.concat(parts, ignore_index=True)[INPUT_COLUMNS].sort_values(
+        ["job_dir", "given_as"], kind="stable", ignore_index=True)
+    bad = pd.concat([b for b in bad if len(b)] or bad[:1], ignore_index=True)
     used = inputs[inputs["used_in"] != "-"]
+    used_base = used[used["given_as"] == JOBS_OPTION["paper-literal"]]
+
+    stress = pd.concat([tables.collect_stress(sorted(set(tables.successful(k)["job_dir"]))).assign(
+        given_as=JOBS_OPTION[jobs]) for jobs, (k, _) in dedup.items()], ignore_index=True)
+    ssum = stress_summary(stress)
+
+    per_set_claims = {a.name: assessed[a.name].claims for a in run}
+    matrix = claims_matrix(per_set_claims)
+    all_claims = _stack(per_set_claims, CLAIM_COLUMNS)
+    all_comparisons = _stack({a.name: assessed[a.name].comparisons for a in run}, COMPARISON_COLUMNS)
 
     figs: list[tuple[str, str]] = []
     if not dsum.empty:
@@ -573,7 +850,9 @@ def build_report(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
     L += [f"- Package versions of the results used: {', '.join(versions) or 'none'}",
           f"- Jobs found: {len(results)} ({int((results['status'] == 'ok').sum())} ok, "
           f"{int((results['status'] == 'failed').sum())} failed, {int((results['status'] == 'invalid').sum())} invalid); "
-          f"{len(dropped)} duplicate(s) (same config_hash) counted once; {len(used)} results used",
+          f"{len(dropped)} duplicate(s) (same config_hash) counted once; {len(used_base)} results used",
+          *(_jobs_line(f"{JOBS_OPTION[j]} jobs", found[j], d, int((used["given_as"] == JOBS_OPTION[j]).sum()))
+            for j, (_, d) in dedup.items() if j != "paper-literal"),
           f"- Claims 1-6 slice: disturbance {tables.PAPER_DISTURBANCE:g} N, variant {variant}: {_seed_summary(sel)}",
           "- Disturbance study: " + ("no data" if dbudget is None else
                                      f"budget {_b(dbudget)} ({dwhy}), variant {variant}: {_seed_summary(part)}"),
@@ -619,11 +898,18 @@ def build_report(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
           "alternative='greater')`, and 'less' for the reverse), Holm over the algorithms. Holds if every "
           "algorithm's trend is significantly increasing; does not hold if any is significantly "
           "decreasing; else inconclusive. Needs >= 2 disturbances and >= 5 seed pairs per disturbance.",
+          "- Sets of assumptions: the same claims are run on each set's jobs (deduplicated within the set), "
+          "with the set's SSE and chattering columns (see \"Claims under each set of assumptions\"). A held-out "
+          "SSE is inf where more than half of the plants are unstable: it ranks worst; a job without the "
+          "column is left out of its cell.",
+          "- A cell is *bound-limited* when at least half of its seeds (of those that recorded it) have best "
+          "gains within 1e-3 of the box width from a bound (`bound_limited`); a claim is flagged \""
+          f"{DECIDED_BY_BOUNDS}\" when one of its significant comparisons (either way, Holm) involves such a cell.",
           ""]
 
     L += ["## Modelling assumptions in force", "",
           "Read from the `config` of every result used; a key with several values lists them all.", ""]
-    rows_a, problems = assumptions(used)
+    rows_a, problems = assumptions(used_base)
     L.append(_md(["section", "key", "value(s)"], [[s, k, "; ".join(v)] for s, k, v in rows_a])
              if rows_a else "No configs found in the results used.\n")
     if problems:
@@ -640,8 +926,33 @@ def build_report(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
 
     L += ["## Claims", "", f"Verdicts at alpha = {ALPHA}; n is the number of seeds per cell (min-max) "
           "over the cells a claim needs. Also in `claims.csv`.", "", _claims_md(cl), "",
-          "### Comparisons", "", "Every pairwise test behind the claims (also in `comparisons.csv`).", "",
+          "### Comparisons", "", "Every pairwise test behind the claims (also in `comparisons.csv`); "
+          "`bound limited` names the bound-limited cells of a comparison and their gains.", "",
           _comparisons_md(cp), ""]
+
+    L += ["## Claims under each set of assumptions", "",
+          "The claims rerun on other sets of jobs and scores (also in `claims_matrix.csv`; every claim's "
+          "details in `claims.csv`, every comparison in `comparisons.csv`, by `set`).", "",
+          _md(["set", "jobs", "SSE column", "chattering column", "what it assumes", "claims 1-6 slice", "objective"],
+              [[a.name, JOBS_OPTION[a.jobs], f"`{a.sse}`", f"`{a.chattering}`", a.description,
+                _seed_summary(assessed[a.name].sel) if a in run else f"not run (no {JOBS_OPTION[a.jobs]} folders)",
+                ", ".join(sorted(set(assessed[a.name].sel["objective"].dropna()))) or "-" if a in run else "-"]
+               for a in SETS]), ""]
+    sets_run = _matrix_sets(matrix)
+    L += [_md(["claim", "statement", *sets_run],
+              [[str(r["claim"]), r["statement"], *(f"**{r[n]}** ({r[n + _TEST_P]})" for n in sets_run)]
+               for r in matrix.to_dict("records")]), ""]
+    L += ["### Which conclusions survive which assumptions", "",
+          *(f"- {t}" for t in survival_sentences(matrix)), ""]
+    for jobs in [j for j in dedup if j != "paper-literal"]:
+        rows_o, problems_o = assumptions(used[used["given_as"] == JOBS_OPTION[jobs]])
+        diff = _assumption_diff(rows_a, rows_o)
+        L += [f"### Configuration of the {JOBS_OPTION[jobs]} jobs", "",
+              f"Config keys whose values differ from the paper-literal jobs' ({len(diff)}):", "",
+              _md(["section", "key", "paper-literal", JOBS_OPTION[jobs]], diff) if diff else "None.\n", ""]
+        L += [f"- {p}" for p in problems_o] + ([""] if problems_o else [])
+    for a in run[1:]:
+        L += [f"### Claims: {a.name}", "", _claims_md(assessed[a.name].claims), ""]
 
     L += ["## Disturbance study", ""]
     if dsum.empty:
@@ -665,13 +976,25 @@ def build_report(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
         L += [f"Does the MSMC's advantage grow with the mismatched load, as the paper argues? "
               f"**{c7['verdict']}** ({c7['detail']}).", ""]
 
-    L += ["## Inputs", "", f"Every successful result found ({len(inputs)}); `used_in` says which part of the "
-          "report used it. Also in `inputs.csv`.", "",
-          _md(["job_dir", "controller", "algo", "variant", "particles", "iterations", "disturbance", "seed",
-               "best_sse", "version", "config_hash", "used_in"],
-              [[str(r.job_dir), str(r.controller), str(r.algo), str(r.variant), str(r.particles), str(r.iterations),
-                f"{r.disturbance:g}", str(r.seed), _f4(r.best_sse), str(r.version), str(r.config_hash), r.used_in]
-               for r in inputs.itertuples(index=False)]), ""]
+    if len(ssum):
+        L += ["## Robustness", "",
+              "The best gains under other conditions (digital sample times, load estimate errors, load "
+              "profiles): per cell and condition, the median over seeds of each job's median SSE [cm^2], "
+              "p90 SSE and fraction of unstable plants (inf: more than half, resp. a tenth, unstable). "
+              "Also in `stress.csv`.", "",
+              _md(["jobs", "controller", "algorithm", "(particles, iterations)", "condition", "conditions", "n",
+                   "median SSE", "p90 SSE", "unstable fraction"],
+                  [[r.given_as, tables.DISPLAY.get(r.controller, r.controller), tables.DISPLAY.get(r.algo, r.algo),
+                    _b((r.particles, r.iterations)), r.label, r.conditions, str(r.n), _f4(r.median_sse),
+                    _f4(r.p90_sse), _f4(r.unstable_fraction)] for r in ssum.itertuples(index=False)]), ""]
+
+    L += ["## Inputs", "", f"Every successful result found ({len(inputs)}); `given as` says which folders it "
+          "came from, `used_in` which part of the report used it. Also in `inputs.csv`.", "",
+          _md(["given as", "job_dir", "controller", "algo", "variant", "particles", "iterations", "disturbance",
+               "seed", "best_sse", "version", "config_hash", "used_in"],
+              [[r.given_as, str(r.job_dir), str(r.controller), str(r.algo), str(r.variant), str(r.particles),
+                str(r.iterations), f"{r.disturbance:g}", str(r.seed), _f4(r.best_sse), str(r.version),
+                str(r.config_hash), r.used_in] for r in inputs.itertuples(index=False)]), ""]
     if len(dropped):
         L += ["Duplicates counted once (same config_hash as a listed job):", "",
               _md(["job_dir", "config_hash"], [[str(r.job_dir), str(r.config_hash)]
@@ -683,27 +1006,47 @@ def build_report(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
 
     paths["report.md"] = out / "report.md"
     atomic_write_text(paths["report.md"], "\n".join(L).rstrip("\n") + "\n")
-    for name, df in (("claims.csv", cl), ("comparisons.csv", cp), ("disturbance.csv", dsum),
+    for name, df in (("claims.csv", all_claims), ("comparisons.csv", all_comparisons),
+                     ("claims_matrix.csv", matrix), ("disturbance.csv", dsum), ("stress.csv", ssum),
                      ("inputs.csv", inputs)):
         paths[name] = out / name
         atomic_write_text(paths[name], _csv(df))
     return paths
 
 
-def main(dirs: Sequence[str | Path], out_dir: str | Path = "outputs/report") -> int:
-    """``python -m pipeline report DIR... [--out DIR]``.
+def main(dirs: Sequence[str | Path], out_dir: str | Path = "outputs/report", *,
+         fair: Sequence[str | Path] = (), robustness: Sequence[str | Path] = ()) -> int:
+    """``python -m pipeline report DIR... [--fair DIR...] [--robustness DIR...] [--out DIR]``.
+
+    Parameters
+    ----------
+    dirs : Sequence[str or pathlib.Path]
+        The paper-literal grid and disturbance folders.
+    out_dir : str or pathlib.Path
+        Output folder.
+    fair, robustness : Sequence[str or pathlib.Path]
+        Folders of the fair and robustness jobs; empty: those sets are not run.
 
     Returns
     -------
     int
         0 on success, 1 when some jobs failed or were invalid (the report is still written and
-        lists them), 2 when a folder is missing or holds no ``result.json``.
+        lists them), 2 when a folder is missing or holds no ``result.json`` (nothing written).
     """
-    results = tables.load_or_report(dirs)
-    if results is None:
-        return 2
-    n_bad = tables.report_bad_jobs(results)
-    paths = build_report(results, out_dir)
+    given = {"paper-literal": dirs, "fair": fair, "robust": robustness}
+    loaded: dict[str, pd.DataFrame] = {}
+    for jobs, folders in given.items():
+        if jobs == "paper-literal" or folders:
+            results = tables.load_or_report(folders, "" if jobs == "paper-literal" else JOBS_OPTION[jobs])
+            if results is None:
+                return 2
+            loaded[jobs] = results
+    n_bad = 0
+    for jobs, results in loaded.items():
+        if len(loaded) > 1:
+            print(f"{JOBS_OPTION[jobs]} ({jobs} jobs):")
+        n_bad += tables.report_bad_jobs(results)
+    paths = build_report(loaded["paper-literal"], out_dir, fair=loaded.get("fair"), robustness=loaded.get("robust"))
     print("wrote:")
     for name in sorted(paths):
         print(f"  {paths[name]}")

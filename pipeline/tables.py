@@ -27,6 +27,9 @@ __all__ = [
     "PAPER_BUDGETS",
     "PAPER_DISTURBANCE",
     "collect_results",
+    "collect_stress",
+    "bound_counts",
+    "bound_limited_gains",
     "paper_table2",
     "paper_table3",
     "table2",
@@ -59,16 +62,30 @@ PAPER_VARIANT = "paper"
 
 DISPLAY = {"csmc": "CSMC", "msmc": "MSMC", "pso": "PSO", "gsa": "GSA", "psogsa": "PSOGSA"}
 STATS2 = ("median", "iqr", "best", "n", "paper")
+#: Stats a table adds only when some job has the data, so tables of older results are unchanged.
+OPTIONAL_STATS = ("validation_median", "bound_limited")
 SPREAD_NOTE = "IQR = Q3 - Q1 of SSE over seeds (linear interpolation); best = min over seeds"
+HELD_OUT_NOTE = ("held-out = median over seeds of each job's median SSE on the held-out plant ensemble "
+                 "(inf: more than half of the plants unstable)")
+DAGGER = "\u2020"
+BOUND_NOTE = "best gains within 1e-3 of the box width from a bound, in k of the n seeds that recorded it"
 
 KEY_COLUMNS = ["controller", "algo", "variant", "particles", "iterations", "disturbance", "seed"]
+#: Statistics of the best gains over a plant ensemble (``validation`` and each ``stress`` entry).
+ENSEMBLE_STATS = ("n_plants", "median_sse", "p90_sse", "worst_sse", "unstable_fraction", "chattering")
+#: Ensemble SSE statistics whose null means "not finite": unstable plants count as inf SSE.
+_INF_WHEN_NULL = ("median_sse", "p90_sse", "worst_sse")
+VALIDATION_COLUMNS = [f"validation_{s}" for s in ENSEMBLE_STATS]
 RESULT_COLUMNS = (
     KEY_COLUMNS
     + ["best_sse", "status", "error"]
     + list(GAINS)
     + [f"metric_{m}" for m in METRICS]
+    + ["nominal_sse", "objective", "bound_limited", *VALIDATION_COLUMNS]
     + ["evaluations", "diverged_evaluations", "wall_time_s", "config_hash", "version", "job_dir"]
 )
+_STRESS_KEYS = [*KEY_COLUMNS, "config_hash", "job_dir"]
+STRESS_COLUMNS = [*_STRESS_KEYS, "label", "conditions", *ENSEMBLE_STATS]
 SORT_COLUMNS = [
     "controller",
     "algo",
@@ -79,11 +96,14 @@ SORT_COLUMNS = [
     "seed",
     "job_dir",
 ]
-_INT_COLUMNS = ["particles", "iterations", "seed", "evaluations", "diverged_evaluations"]
+_INT_COLUMNS = ["particles", "iterations", "seed", "evaluations", "diverged_evaluations",
+                "validation_n_plants", "n_plants"]
 _FLOAT_COLUMNS = (
-    ["disturbance", "best_sse", *GAINS] + [f"metric_{m}" for m in METRICS] + ["wall_time_s"]
+    ["disturbance", "best_sse", *GAINS] + [f"metric_{m}" for m in METRICS] + ["wall_time_s", "nominal_sse"]
+    + [c for s in ENSEMBLE_STATS[1:] for c in (s, f"validation_{s}")]
 )
-_STR_COLUMNS = ["controller", "algo", "variant", "status", "error", "config_hash", "version", "job_dir"]
+_STR_COLUMNS = ["controller", "algo", "variant", "status", "error", "config_hash", "version", "job_dir",
+                "objective", "bound_limited", "label", "conditions"]
 FAILED_COLUMNS = ["job_dir", "status", "error", *KEY_COLUMNS]
 
 FLOAT_FMT = "{:.4f}"
@@ -111,18 +131,48 @@ def _invalid_row(job_dir: str, reason: str) -> dict[str, Any]:
     return {"status": "invalid", "error": reason, "job_dir": job_dir}
 
 
-def _job_row(result_path: Path) -> dict[str, Any]:
-    """One tidy row from one ``result.json``; unreadable files become ``invalid`` rows."""
-    job_dir = str(result_path.parent)
+def _read_result(result_path: Path) -> dict[str, Any] | str:
+    """The JSON object of one ``result.json``, or why it can't be read."""
     try:
         data = json.loads(result_path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        return _invalid_row(job_dir, f"unreadable result.json: {exc}")
-    if not isinstance(data, dict):
-        return _invalid_row(job_dir, "result.json does not hold a JSON object")
+        return f"unreadable result.json: {exc}"
+    return data if isinstance(data, dict) else "result.json does not hold a JSON object"
 
+
+def _sorted_gains(names: Any) -> list[str]:
+    """Gain names in the order c1, c2, Q, K (unknown names after, alphabetically)."""
+    return sorted({str(g) for g in names}, key=lambda g: (GAINS.index(g) if g in GAINS else len(GAINS), g))
+
+
+def _ensemble_stats(block: Any) -> dict[str, Any]:
+    """``validation`` or one ``stress`` entry -> :data:`ENSEMBLE_STATS` (NaN/NA when absent).
+
+    The job writes null for a non-finite statistic; for the SSE statistics that means unstable
+    plants (inf SSE) dominate, so null becomes inf, keeping such gains ranked worst instead of
+    being dropped as missing. A null chattering index stays NaN (no meaning to rank by).
+    """
+    block = block if isinstance(block, dict) else {}
+    out: dict[str, Any] = {"n_plants": _as_int(block.get("n_plants"))}
+    for s in ENSEMBLE_STATS[1:]:
+        present_null = s in block and block[s] is None
+        out[s] = math.inf if present_null and s in _INF_WHEN_NULL else _as_float(block.get(s))
+    return out
+
+
+def _job_row(result_path: Path) -> dict[str, Any]:
+    """One tidy row from one ``result.json``; unreadable files become ``invalid`` rows."""
+    data = _read_result(result_path)
+    if isinstance(data, str):
+        return _invalid_row(str(result_path.parent), data)
+    return _parse_job(data, str(result_path.parent))
+
+
+def _parse_job(data: dict[str, Any], job_dir: str) -> dict[str, Any]:
     gains = data.get("best_gains") or {}
     metrics = data.get("metrics") or {}
+    objective = data.get("objective")
+    bounded = data.get("bound_limited")
     row: dict[str, Any] = {
         "controller": data.get("controller"),
         "algo": data.get("algo"),
@@ -139,6 +189,12 @@ def _job_row(result_path: Path) -> dict[str, Any]:
             f"metric_{m}": _as_float(metrics.get(m)) if isinstance(metrics, dict) else math.nan
             for m in METRICS
         },
+        "nominal_sse": _as_float(data.get("nominal_sse")),
+        # results written before robust objectives existed tuned on the nominal plant
+        "objective": (objective.get("kind") if isinstance(objective, dict) else None) or "nominal",
+        # None (not "") when the job predates the check: unknown, not "on no bound"
+        "bound_limited": ",".join(_sorted_gains(bounded)) if isinstance(bounded, list) else None,
+        **{f"validation_{k}": v for k, v in _ensemble_stats(data.get("validation")).items()},
         "evaluations": _as_int(data.get("evaluations")),
         "diverged_evaluations": _as_int(data.get("diverged_evaluations")),
         "wall_time_s": _as_float(data.get("wall_time_s")),
@@ -166,20 +222,27 @@ def _validate(row: dict[str, Any]) -> str | None:
     return None
 
 
-def _empty_results() -> pd.DataFrame:
-    return _coerce(pd.DataFrame({c: [] for c in RESULT_COLUMNS}))
-
-
-def _coerce(df: pd.DataFrame) -> pd.DataFrame:
+def _coerce(df: pd.DataFrame, columns: Sequence[str] = RESULT_COLUMNS) -> pd.DataFrame:
     """Fixed column order and dtypes, whatever subset of fields the jobs had."""
-    df = df.reindex(columns=RESULT_COLUMNS)
-    for c in _INT_COLUMNS:
+    df = df.reindex(columns=list(columns))
+    for c in (c for c in _INT_COLUMNS if c in df):
         df[c] = pd.array(df[c].tolist(), dtype="Int64") if len(df) else pd.array([], dtype="Int64")
-    for c in _FLOAT_COLUMNS:
+    for c in (c for c in _FLOAT_COLUMNS if c in df):
         df[c] = pd.to_numeric(df[c], errors="coerce").astype(float)
-    for c in _STR_COLUMNS:
+    for c in (c for c in _STR_COLUMNS if c in df):
         df[c] = df[c].astype(object).where(df[c].notna(), None)
     return df
+
+
+def _result_paths(dirs: Sequence[str | Path]) -> list[Path]:
+    """Every ``result.json`` under ``dirs`` (or given directly), sorted; missing folders raise."""
+    paths: set[Path] = set()
+    for d in dirs:
+        d = Path(d)
+        if not d.exists():
+            raise FileNotFoundError(f"folder does not exist: {d}")
+        paths.update([d] if d.name == "result.json" else d.rglob("result.json"))
+    return sorted(paths)
 
 
 def collect_results(dirs: Sequence[str | Path]) -> pd.DataFrame:
@@ -195,10 +258,16 @@ def collect_results(dirs: Sequence[str | Path]) -> pd.DataFrame:
     -------
     pandas.DataFrame
         One row per job with columns :data:`RESULT_COLUMNS`: job keys, ``best_sse``
-        (SSE, cm^2), ``status`` (``"ok"``, ``"failed"``, or ``"invalid"`` for an unreadable
-        or incomplete ``result.json``), ``error``, the best gains ``c1, c2, Q, K``, the
-        metrics as ``metric_<name>``, ``evaluations``, ``diverged_evaluations``,
-        ``wall_time_s`` (s), ``config_hash``, ``version`` and ``job_dir``. Rows are sorted by
+        (SSE, cm^2; the tuning objective), ``status`` (``"ok"``, ``"failed"``, or
+        ``"invalid"`` for an unreadable or incomplete ``result.json``), ``error``, the best
+        gains ``c1, c2, Q, K``, the metrics as ``metric_<name>``, ``nominal_sse`` (cm^2 on the
+        nominal plant), ``objective`` (its kind; ``"nominal"`` when the job has none),
+        ``bound_limited`` (gains within 1e-3 of the box width from a bound, comma-joined in
+        the order c1, c2, Q, K; ``""`` when none, None when the job did not record it), the
+        held-out ensemble's ``validation_<stat>`` for :data:`ENSEMBLE_STATS` (a null SSE
+        statistic, i.e. too many unstable plants, becomes inf), ``evaluations``,
+        ``diverged_evaluations``, ``wall_time_s`` (s), ``config_hash``, ``version`` and
+        ``job_dir``. Keys a job lacks are NaN / NA / None. Rows are sorted by
         :data:`SORT_COLUMNS`. Empty (with those columns) if nothing was found.
 
     Raises
@@ -206,16 +275,45 @@ def collect_results(dirs: Sequence[str | Path]) -> pd.DataFrame:
     FileNotFoundError
         If one of ``dirs`` does not exist.
     """
-    paths: set[Path] = set()
-    for d in dirs:
-        d = Path(d)
-        if not d.exists():
-            raise FileNotFoundError(f"folder does not exist: {d}")
-        paths.update([d] if d.name == "result.json" else d.rglob("result.json"))
-    if not paths:
-        return _empty_results()
-    df = _coerce(pd.DataFrame([_job_row(p) for p in sorted(paths)]))
+    df = _coerce(pd.DataFrame([_job_row(p) for p in _result_paths(dirs)]))
     return df.sort_values(SORT_COLUMNS, kind="stable", na_position="last", ignore_index=True)
+
+
+def collect_stress(dirs: Sequence[str | Path]) -> pd.DataFrame:
+    """Flatten the ``stress`` lists of the successful jobs under ``dirs``.
+
+    Parameters
+    ----------
+    dirs : Sequence[str or pathlib.Path]
+        As for :func:`collect_results`.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per job x stress entry with columns :data:`STRESS_COLUMNS`: the job keys,
+        ``config_hash``, ``job_dir``, the entry's ``label``, its ``conditions`` as key-sorted
+        JSON, and :data:`ENSEMBLE_STATS` (null SSE statistics as inf, as in
+        :func:`collect_results`). Jobs without ``stress`` (and failed or invalid ones)
+        contribute no rows. Sorted by :data:`SORT_COLUMNS` then ``label``.
+
+    Raises
+    ------
+    FileNotFoundError
+        If one of ``dirs`` does not exist.
+    """
+    rows = []
+    for path in _result_paths(dirs):
+        data = _read_result(path)
+        if isinstance(data, str) or not isinstance(data.get("stress"), list):
+            continue
+        job = _parse_job(data, str(path.parent))
+        if job["status"] != "ok":
+            continue
+        keys = {k: job[k] for k in _STRESS_KEYS}
+        rows += [{**keys, "label": str(e.get("label")), "conditions": json.dumps(e.get("conditions"), sort_keys=True),
+                  **_ensemble_stats(e)} for e in data["stress"] if isinstance(e, dict)]
+    df = _coerce(pd.DataFrame(rows), STRESS_COLUMNS)
+    return df.sort_values([*SORT_COLUMNS, "label"], kind="stable", na_position="last", ignore_index=True)
 
 
 # ----------------------------------------------------------------------------------------
@@ -307,14 +405,73 @@ def _stats(sse: np.ndarray) -> dict[str, float | int]:
     return {"median": float(np.median(sse)), "iqr": float(q3 - q1), "best": float(sse.min()), "n": int(sse.size)}
 
 
-def _cell_sse(sel: pd.DataFrame, controller: str, algo: str, particles: int, iterations: int) -> np.ndarray:
+def _cell_rows(sel: pd.DataFrame, controller: str, algo: str, particles: int, iterations: int) -> pd.DataFrame:
+    """The jobs (one per seed) of one (controller, algo, particles, iterations) cell."""
     m = (
         (sel["controller"] == controller)
         & (sel["algo"] == algo)
         & (sel["particles"] == particles)
         & (sel["iterations"] == iterations)
     )
-    return np.sort(sel.loc[m, "best_sse"].to_numpy(dtype=float))
+    return sel[m]
+
+
+def bound_counts(rows: pd.DataFrame) -> tuple[int, int, list[str]]:
+    """How one cell's best gains sit on the gain bounds.
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        The cell's jobs (rows of :func:`collect_results`).
+
+    Returns
+    -------
+    tuple[int, int, list[str]]
+        ``(k, n, gains)``: k seeds with a non-empty ``bound_limited``, out of the n seeds that
+        recorded it (older jobs did not), and the union of their bound-limited gains in the
+        order c1, c2, Q, K.
+    """
+    known = [v for v in rows["bound_limited"] if isinstance(v, str)]
+    on = [v for v in known if v]
+    return len(on), len(known), _sorted_gains(g for v in on for g in v.split(","))
+
+
+def bound_limited_gains(rows: pd.DataFrame) -> list[str]:
+    """Gains of a bound-limited cell (at least half of its recording seeds on a bound), else [].
+
+    A comparison between such cells says more about where the box was drawn than about the
+    controllers, so the report flags it.
+    """
+    k, n, gains = bound_counts(rows)
+    return gains if n and 2 * k >= n else []
+
+
+def _bound_note(rows: pd.DataFrame) -> str:
+    k, n, gains = bound_counts(rows)
+    return f"{k}/{n} seeds on a bound: {', '.join(gains)}" if k else ""
+
+
+def _median_present(values: pd.Series) -> float:
+    """Median over the seeds that have a value (NaN = absent); inf (unstable) counts as worst."""
+    v = values.to_numpy(dtype=float)
+    v = v[~np.isnan(v)]
+    return float(np.median(v)) if v.size else math.nan
+
+
+def _optional_stats(sel: pd.DataFrame) -> tuple[str, ...]:
+    has = {"validation_median": sel["validation_median_sse"].notna().any(),
+           "bound_limited": sel["bound_limited"].notna().any()}
+    return tuple(s for s in OPTIONAL_STATS if has[s])
+
+
+def _cell_summary(rows: pd.DataFrame, optional: tuple[str, ...]) -> dict[str, Any]:
+    """:func:`_stats` of one cell's tuning SSE plus the ``optional`` stats."""
+    cell: dict[str, Any] = _stats(np.sort(rows["best_sse"].to_numpy(dtype=float)))
+    if "validation_median" in optional:
+        cell["validation_median"] = _median_present(rows["validation_median_sse"])
+    if "bound_limited" in optional:
+        cell["bound_limited"] = _bound_note(rows)
+    return cell
 
 
 def _paper_lookup(paper: pd.DataFrame) -> dict[tuple[str, str, int, int], float]:
@@ -344,12 +501,13 @@ def _grid(
     paper: dict[tuple[str, str, int, int], float] | None,
 ) -> pd.DataFrame:
     """Summary grid: one row per ``rows`` key, (controller, algo, stat) columns."""
-    stats = STATS2 if paper is not None else STATS2[:-1]
+    optional = _optional_stats(sel)
+    stats = (*STATS2[:-1], *optional) + (STATS2[-1:] if paper is not None else ())
     data: dict[tuple[str, str, str], list[Any]] = {(c, a, s): [] for c, a in groups for s in stats}
     for key in rows:
         part, (p, i) = row_filter(sel, key)
         for c, a in groups:
-            cell = _stats(_cell_sse(part, c, a, p, i))
+            cell = _cell_summary(_cell_rows(part, c, a, p, i), optional)
             if paper is not None:
                 cell["paper"] = paper.get((c, a, p, i), math.nan)
             for s in stats:
@@ -359,6 +517,12 @@ def _grid(
     for c, a in groups:
         df[(c, a, "n")] = df[(c, a, "n")].astype(int)
     return df
+
+
+def _noted(caption: str, df: pd.DataFrame) -> str:
+    """``caption`` plus the meaning of the held-out column when the table has one."""
+    stats = df.columns.get_level_values(-1) if isinstance(df.columns, pd.MultiIndex) else df.columns
+    return caption + (f"; {HELD_OUT_NOTE}" if "validation_median" in stats else "")
 
 
 def table2(
@@ -381,9 +545,12 @@ def table2(
     pandas.DataFrame
         Index ``(particles, iterations)`` over the paper's budgets present (or all budgets
         when none of them is); columns ``(controller, algo, stat)`` for CSMC/MSMC x
-        PSO/GSA/PSOGSA with stats ``median``, ``iqr``, ``best`` (min), ``n`` (seeds) and
-        ``paper`` (published SSE, cm^2; NaN where not published). ``attrs`` holds
-        ``disturbance``, ``disturbance_source``, ``variant`` and ``caption``.
+        PSO/GSA/PSOGSA with stats ``median``, ``iqr``, ``best`` (min), ``n`` (seeds) of the
+        tuning SSE, then, only when some job has the data, ``validation_median`` (median
+        over seeds of ``validation_median_sse``) and ``bound_limited`` (``"k/n seeds on a
+        bound: c1, c2"``, ``""`` when no seed is), and ``paper`` (published SSE, cm^2; NaN
+        where not published). ``attrs`` holds ``disturbance``, ``disturbance_source``,
+        ``variant`` and ``caption``.
     """
     sel, meta = select_slice(results, disturbance, variant)
     budgets = table2_budgets(sel)
@@ -391,7 +558,7 @@ def table2(
     df.index = pd.MultiIndex.from_tuples(budgets, names=["particles", "iterations"]) if budgets else (
         pd.MultiIndex.from_arrays([[], []], names=["particles", "iterations"])
     )
-    df.attrs.update(meta, caption=_caption("Table II: SSE [cm^2] over seeds; " + SPREAD_NOTE, meta))
+    df.attrs.update(meta, caption=_noted(_caption("Table II: SSE [cm^2] over seeds; " + SPREAD_NOTE, meta), df))
     return df
 
 
@@ -416,16 +583,19 @@ def table3(
     -------
     pandas.DataFrame
         Index ``(controller, algo)``; columns ``particles``, ``iterations``, ``median``,
-        ``best``, ``n`` (ours; NA when the pair has no data) and ``paper_particles``,
-        ``paper_iterations``, ``paper_sse`` (cm^2). ``attrs`` as in :func:`table2`.
+        ``best``, ``n`` (ours; NA when the pair has no data), ``validation_median`` and
+        ``bound_limited`` at that budget (only when some job has the data, as in
+        :func:`table2`) and ``paper_particles``, ``paper_iterations``, ``paper_sse`` (cm^2).
+        ``attrs`` as in :func:`table2`.
     """
     sel, meta = select_slice(results, disturbance, variant)
     paper = {(r.controller, r.algo): r for r in paper_table3().itertuples(index=False)}
     budgets = budgets_present(sel)
     rows = []
     groups = _groups(sel)
+    optional = _optional_stats(sel)
     for c, a in groups:
-        best = _best_budget(sel, c, a, budgets)
+        best = _best_budget(sel, c, a, budgets, optional)
         pr = paper.get((c, a))
         rows.append(
             {
@@ -440,27 +610,29 @@ def table3(
         df[col] = pd.array(df[col].tolist(), dtype="Int64")
     df.attrs.update(
         meta,
-        caption=_caption(
+        caption=_noted(_caption(
             "Table III: budget with the lowest median SSE [cm^2] over seeds "
             "(ties: fewer particles x iterations); best = min over seeds",
             meta,
-        ),
+        ), df),
     )
     return df
 
 
 def _best_budget(
-    sel: pd.DataFrame, controller: str, algo: str, budgets: list[tuple[int, int]]
+    sel: pd.DataFrame, controller: str, algo: str, budgets: list[tuple[int, int]], optional: tuple[str, ...]
 ) -> dict[str, Any]:
     candidates = []
     for p, i in budgets:
-        st = _stats(_cell_sse(sel, controller, algo, p, i))
+        st = _cell_summary(_cell_rows(sel, controller, algo, p, i), optional)
         if st["n"]:
             candidates.append(((st["median"], p * i, p, i), p, i, st))
     if not candidates:
-        return {"particles": pd.NA, "iterations": pd.NA, "median": math.nan, "best": math.nan, "n": 0}
-    _, p, i, st = min(candidates, key=lambda c: c[0])
-    return {"particles": p, "iterations": i, "median": st["median"], "best": st["best"], "n": st["n"]}
+        st = {"median": math.nan, "best": math.nan, "n": 0, "validation_median": math.nan, "bound_limited": ""}
+        p = i = pd.NA
+    else:
+        _, p, i, st = min(candidates, key=lambda c: c[0])
+    return {"particles": p, "iterations": i, **{k: st[k] for k in ("median", "best", "n", *optional)}}
 
 
 def disturbance_table(results: pd.DataFrame, *, variant: str | None = None) -> pd.DataFrame:
@@ -470,7 +642,8 @@ def disturbance_table(results: pd.DataFrame, *, variant: str | None = None) -> p
     -------
     pandas.DataFrame
         Index ``(disturbance [N], particles, iterations)``; columns
-        ``(controller, algo, stat)`` with ``median``, ``iqr``, ``best``, ``n``.
+        ``(controller, algo, stat)`` with ``median``, ``iqr``, ``best``, ``n`` and the
+        optional stats of :func:`table2`.
     """
     ok = successful(results)
     var = _pick_variant(ok, variant)
@@ -489,7 +662,7 @@ def disturbance_table(results: pd.DataFrame, *, variant: str | None = None) -> p
     meta = {"disturbance": None, "disturbance_source": "all", "variant": var}
     df.attrs.update(
         meta,
-        caption=f"SSE [cm^2] over seeds vs load disturbance [N]; variant {var}; {SPREAD_NOTE}",
+        caption=_noted(f"SSE [cm^2] over seeds vs load disturbance [N]; variant {var}; {SPREAD_NOTE}", df),
     )
     return df
 
@@ -531,7 +704,8 @@ def _md_table(header: list[str], rows: list[list[str]]) -> str:
 
 
 _TEX_ESCAPES = {"&": r"\&", "%": r"\%", "$": r"\$", "#": r"\#", "_": r"\_", "{": r"\{", "}": r"\}",
-                "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}"}
+                "~": r"\textasciitilde{}", "^": r"\textasciicircum{}", "\\": r"\textbackslash{}",
+                DAGGER: r"$^\dagger$"}
 
 
 def _tex(s: str) -> str:
@@ -542,15 +716,19 @@ def _budget_label(key: tuple) -> str:
     return "(" + ", ".join(_fmt(k) if not isinstance(k, float) else f"{k:g}" for k in key) + ")"
 
 
-def _group_cells(df: pd.DataFrame, row: int, c: str, a: str) -> tuple[str, str]:
-    """(ours, paper) text of one grid cell: ``median [IQR; best; n]`` and the published SSE."""
+def _group_cells(df: pd.DataFrame, row: int, c: str, a: str) -> dict[str, str | None]:
+    """Texts of one grid cell: ``ours`` (``median [IQR; best; n]``), ``bound`` (the
+    bound-limited note, "" when none), ``held_out`` and ``paper`` (None when the table has no
+    such column)."""
     g = lambda s: df[(c, a, s)].iloc[row]  # noqa: E731
+    has = lambda s: (c, a, s) in df.columns  # noqa: E731
     if int(g("n")) == 0:
         ours = "-"
     else:
         ours = f"{_fmt(g('median'))} [IQR {_fmt(g('iqr'))}; best {_fmt(g('best'))}; n={int(g('n'))}]"
-    paper = _fmt(g("paper")) if (c, a, "paper") in df.columns else ""
-    return ours, paper
+    return {"ours": ours, "bound": g("bound_limited") if has("bound_limited") else "",
+            "held_out": _fmt(g("validation_median")) if has("validation_median") else None,
+            "paper": _fmt(g("paper")) if has("paper") else None}
 
 
 def _grid_groups(df: pd.DataFrame) -> list[tuple[str, str]]:
@@ -561,26 +739,55 @@ def _label(c: str, a: str) -> str:
     return f"{DISPLAY.get(c, c)} {DISPLAY.get(a, a)}"
 
 
+def _grid_bound_notes(df: pd.DataFrame) -> list[str]:
+    """``"<controller> <algo> <row>: k/n seeds on a bound: ..."`` for every marked grid cell."""
+    if "bound_limited" not in df.columns.get_level_values("stat"):
+        return []
+    return [f"{_label(c, a)} {_budget_label(key)}: {df[(c, a, 'bound_limited')].iloc[r]}"
+            for r, key in enumerate(df.index) for c, a in _grid_groups(df) if df[(c, a, "bound_limited")].iloc[r]]
+
+
+def _md_footnotes(notes: list[str]) -> str:
+    return "" if not notes else f"\n{DAGGER} {BOUND_NOTE}:\n\n" + "".join(f"- {n}\n" for n in notes)
+
+
+def _tex_footnotes(notes: list[str], ncols: int) -> list[str]:
+    # inside the tabular, so the notes travel with it wherever it is \input
+    head = [rf"\multicolumn{{{ncols}}}{{l}}{{\footnotesize {_tex(DAGGER)} {_tex(BOUND_NOTE)}:}} \\"] if notes else []
+    return head + [rf"\multicolumn{{{ncols}}}{{l}}{{\footnotesize {_tex(n)}}} \\" for n in notes]
+
+
 def grid_markdown(df: pd.DataFrame) -> str:
-    """Markdown of a Table II-like grid: ``median [IQR; best; n]; paper`` per cell."""
+    """Markdown of a Table II-like grid.
+
+    Each cell is ``median [IQR; best; n]``, a dagger when some seeds' best gains are on a
+    bound (listed below the table), then ``held-out <median>`` and ``paper <SSE>`` when the
+    grid has those columns.
+    """
     groups = _grid_groups(df)
-    has_paper = any(s == "paper" for *_, s in df.columns)
     header = ["(" + ", ".join(df.index.names) + ")"] + [_label(c, a) for c, a in groups]
     rows = []
     for r, key in enumerate(df.index):
         cells = []
         for c, a in groups:
-            ours, paper = _group_cells(df, r, c, a)
-            cells.append(f"{ours}; paper {paper}" if has_paper else ours)
+            t = _group_cells(df, r, c, a)
+            text = t["ours"] + (f" {DAGGER}" if t["bound"] else "")
+            text += "".join(f"; {name} {t[k]}" for k, name in (("held_out", "held-out"), ("paper", "paper"))
+                            if t[k] is not None)
+            cells.append(text)
         rows.append([_budget_label(key)] + cells)
-    return f"**{df.attrs.get('caption', '')}**\n\n" + _md_table(header, rows)
+    return (f"**{df.attrs.get('caption', '')}**\n\n" + _md_table(header, rows)
+            + _md_footnotes(_grid_bound_notes(df)))
 
 
 def grid_latex(df: pd.DataFrame) -> str:
-    """LaTeX tabular of a Table II-like grid, controller/algorithm as two header rows."""
+    """LaTeX tabular of a Table II-like grid, controller/algorithm as two header rows, a
+    ``held-out`` and a ``paper`` column per group when present, bound notes at the foot."""
     groups = _grid_groups(df)
-    has_paper = any(s == "paper" for *_, s in df.columns)
-    per = 2 if has_paper else 1
+    stats = set(df.columns.get_level_values("stat"))
+    extra = [(k, name) for k, name, stat in (("held_out", "held-out", "validation_median"), ("paper", "paper", "paper"))
+             if stat in stats]
+    per = 1 + len(extra)
     ctrl = list(dict.fromkeys(c for c, _ in groups))
     lines = [
         "% " + _tex(df.attrs.get("caption", "")),
@@ -592,48 +799,61 @@ def grid_latex(df: pd.DataFrame) -> str:
     lines.append(" & ".join(head1) + r" \\")
     head2 = [""] + [rf"\multicolumn{{{per}}}{{c}}{{{_tex(DISPLAY.get(a, a))}}}" for _, a in groups]
     lines.append(" & ".join(head2) + r" \\")
-    if has_paper:
-        lines.append(" & ".join([""] + ["ours", "paper"] * len(groups)) + r" \\")
+    if extra:
+        lines.append(" & ".join([""] + ["ours", *(name for _, name in extra)] * len(groups)) + r" \\")
     lines.append(r"\hline")
     for r, key in enumerate(df.index):
         cells = [_tex(_budget_label(key))]
         for c, a in groups:
-            ours, paper = _group_cells(df, r, c, a)
+            t = _group_cells(df, r, c, a)
+            ours = t["ours"]
             n = int(df[(c, a, "n")].iloc[r])
             if n:
                 iqr, best = _fmt(df[(c, a, "iqr")].iloc[r]), _fmt(df[(c, a, "best")].iloc[r])
                 ours = rf"{_fmt(df[(c, a, 'median')].iloc[r])} {{\scriptsize ({iqr}; {best}; {n})}}"
-            cells.append(ours)
-            if has_paper:
-                cells.append(paper)
+            cells.append(ours + (_tex(DAGGER) if t["bound"] else ""))
+            cells += [t[k] or "" for k, _ in extra]
         lines.append(" & ".join(cells) + r" \\")
-    lines += [r"\hline", r"\end{tabular}", "% cells: median (IQR; best; n) of SSE [cm^2] over seeds", ""]
+    lines += [r"\hline", *_tex_footnotes(_grid_bound_notes(df), 1 + per * len(groups)), r"\end{tabular}",
+              "% cells: median (IQR; best; n) of SSE [cm^2] over seeds", ""]
     return "\n".join(lines)
 
 
-_T3_HEADER = ["controller", "algorithm", "particles", "iterations", "median SSE", "best SSE", "n",
-              "paper particles", "paper iterations", "paper SSE"]
+_T3_COLUMNS = {"particles": "particles", "iterations": "iterations", "median": "median SSE",
+               "best": "best SSE", "n": "n", "validation_median": "held-out median SSE",
+               "paper_particles": "paper particles", "paper_iterations": "paper iterations",
+               "paper_sse": "paper SSE"}
 
 
-def _t3_rows(df: pd.DataFrame) -> list[list[str]]:
-    cols = ["particles", "iterations", "median", "best", "n", "paper_particles", "paper_iterations", "paper_sse"]
-    return [
-        [DISPLAY.get(c, c), DISPLAY.get(a, a)] + [_fmt(df.loc[(c, a), k]) for k in cols]
-        for c, a in df.index
-    ]
+def _t3_layout(df: pd.DataFrame) -> tuple[list[str], list[list[str]], list[str]]:
+    """(header, rows, bound notes) of :func:`table3`: the median of a bound-limited cell
+    carries the dagger, its note is listed under the table."""
+    cols = [k for k in _T3_COLUMNS if k in df.columns]
+    header = ["controller", "algorithm"] + [_T3_COLUMNS[k] for k in cols]
+    rows, notes = [], []
+    for c, a in df.index:
+        bound = df.loc[(c, a), "bound_limited"] if "bound_limited" in df.columns else ""
+        cells = [_fmt(df.loc[(c, a), k]) + (f" {DAGGER}" if k == "median" and bound else "") for k in cols]
+        rows.append([DISPLAY.get(c, c), DISPLAY.get(a, a)] + cells)
+        if bound:
+            notes.append(f"{_label(c, a)} ({_fmt(df.loc[(c, a), 'particles'])}, "
+                         f"{_fmt(df.loc[(c, a), 'iterations'])}): {bound}")
+    return header, rows, notes
 
 
 def table3_markdown(df: pd.DataFrame) -> str:
     """Markdown of :func:`table3`."""
-    return f"**{df.attrs.get('caption', '')}**\n\n" + _md_table(_T3_HEADER, _t3_rows(df))
+    header, rows, notes = _t3_layout(df)
+    return f"**{df.attrs.get('caption', '')}**\n\n" + _md_table(header, rows) + _md_footnotes(notes)
 
 
 def table3_latex(df: pd.DataFrame) -> str:
     """LaTeX tabular of :func:`table3`."""
-    lines = ["% " + _tex(df.attrs.get("caption", "")), r"\begin{tabular}{llrrrrrrrr}", r"\hline",
-             " & ".join(_tex(h) for h in _T3_HEADER) + r" \\", r"\hline"]
-    lines += [" & ".join(_tex(x) for x in r) + r" \\" for r in _t3_rows(df)]
-    lines += [r"\hline", r"\end{tabular}", ""]
+    header, rows, notes = _t3_layout(df)
+    lines = ["% " + _tex(df.attrs.get("caption", "")), r"\begin{tabular}{ll" + "r" * (len(header) - 2) + "}",
+             r"\hline", " & ".join(_tex(h) for h in header) + r" \\", r"\hline"]
+    lines += [" & ".join(_tex(x) for x in r) + r" \\" for r in rows]
+    lines += [r"\hline", *_tex_footnotes(notes, len(header)), r"\end{tabular}", ""]
     return "\n".join(lines)
 
 
@@ -706,18 +926,24 @@ def write_tables(results: pd.DataFrame, out_dir: str | Path) -> dict[str, Path]:
 # ----------------------------------------------------------------------------------------
 # Command line
 # ----------------------------------------------------------------------------------------
-def load_or_report(dirs: Sequence[str | Path]) -> pd.DataFrame | None:
-    """Collect results for a CLI; print a clear error and return None if there is nothing."""
+def load_or_report(dirs: Sequence[str | Path], label: str = "") -> pd.DataFrame | None:
+    """Collect results for a CLI; print a clear error and return None if there is nothing.
+
+    ``label`` (e.g. ``"--fair"``) names, in the messages, which of a command's folder lists
+    is at fault.
+    """
+    which = f"{label} " if label else ""
     missing = [str(d) for d in dirs if not Path(d).exists()]
     if missing:
-        print(f"error: folder does not exist: {', '.join(missing)}", file=sys.stderr)
+        print(f"error: {which}folder does not exist: {', '.join(missing)}", file=sys.stderr)
         return None
     if not dirs:
-        print("error: no result folders given", file=sys.stderr)
+        print(f"error: no {which}result folders given", file=sys.stderr)
         return None
     results = collect_results(dirs)
     if results.empty:
-        print(f"error: no result.json found under: {', '.join(map(str, dirs))}", file=sys.stderr)
+        print(f"error: no result.json found under{' ' + label if label else ''}: {', '.join(map(str, dirs))}",
+              file=sys.stderr)
         return None
     return results
 

@@ -72,6 +72,39 @@ def _history(rng: np.random.Generator, best: float, iterations: int) -> list[flo
     return hist
 
 
+#: Stress conditions of the fabricated robustness jobs: label -> conditions.
+STRESS = {"Ts=5 ms": {"sample_time": 0.005}, "load estimate x0.8": {"load_estimate_factor": 0.8}}
+
+
+def _ensemble(rng: np.random.Generator, best: float, unstable: float) -> dict[str, Any]:
+    """Ensemble statistics as the job writes them: null worst SSE when a plant is unstable."""
+    median = best * float(rng.uniform(1.0, 2.0))
+    return {"n_plants": 20, "median_sse": median, "p90_sse": 2.0 * median,
+            "worst_sse": None if unstable else 3.0 * median, "unstable_fraction": unstable,
+            "chattering": float(rng.uniform(0.0, 5.0))}
+
+
+def robust_keys(controller: str, algo: str, seed: int, best: float, rng: np.random.Generator,
+                *, stress: bool) -> dict[str, Any]:
+    """The result.json keys of robust objectives and held-out validation (seeded).
+
+    MSMC-PSO's best gains are on the c1 and c2 bounds for even seeds (listed unsorted, as a
+    job may), GSA's on K for seed 0; the other jobs record an empty list.
+    """
+    bounded = ["c2", "c1"] if (controller, algo) == ("msmc", "pso") and seed % 2 == 0 else (
+        ["K"] if algo == "gsa" and seed == 0 else [])
+    keys = {
+        "objective": {"kind": "mean", "level": None, "n_plants": 4},
+        "nominal_sse": best * float(rng.uniform(0.8, 1.0)),
+        "bound_limited": bounded,
+        "validation": {**_ensemble(rng, best, 0.05 * (seed % 2)), "spec": {"loads": [0, 15000], "spread": 0.2}},
+    }
+    if stress:
+        keys["stress"] = [{"label": label, "conditions": cond, **_ensemble(rng, best, 0.1)}
+                          for label, cond in STRESS.items()]
+    return keys
+
+
 def _result(controller: str, algo: str, particles: int, iterations: int, seed: int,
             disturbance: float, rng: np.random.Generator) -> dict[str, Any]:
     base = {"csmc": 200.0, "msmc": 30.0}[controller] * {"pso": 1.0, "gsa": 3.0, "psogsa": 0.6}[algo]
@@ -119,11 +152,15 @@ def make_fake_sweep(
     seeds: tuple[int, ...] = SEEDS,
     with_bad_jobs: bool = True,
     rng_seed: int = 1234,
+    robust: bool = False,
+    stress: bool = False,
 ) -> FakeSweep:
     """Fabricate a Hydra-multirun-like tree ``root/<n>_<job-name>/`` of job folders.
 
     Adds one failed job (no trajectory, null results) and one job whose ``result.json`` is
-    truncated JSON, unless ``with_bad_jobs`` is False.
+    truncated JSON, unless ``with_bad_jobs`` is False. ``robust`` adds the keys of
+    :func:`robust_keys` to the ok jobs (``stress`` their ``stress`` list too); without it the
+    jobs look like results written before those keys existed.
     """
     rng = np.random.default_rng(rng_seed)
     sweep = FakeSweep(root=root)
@@ -137,6 +174,8 @@ def make_fake_sweep(
                         job = root / name
                         job.mkdir(parents=True)
                         res = _result(controller, algo, particles, iterations, seed, dist, rng)
+                        if robust or stress:
+                            res |= robust_keys(controller, algo, seed, res["best_sse"], rng, stress=stress)
                         (job / "result.json").write_text(json.dumps(res, indent=2))
                         _trajectory(rng, res["best_sse"] / 100.0).to_parquet(job / "trajectory.parquet", index=False)
                         sweep.jobs.append({**res, "job_dir": str(job)})

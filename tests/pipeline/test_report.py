@@ -10,6 +10,7 @@ import os
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from pipeline import report, sweep
+from pipeline import report
 
 BUDGETS = ((5, 10), (15, 30), (25, 50))
 DISTS = (0.0, 2500.0, 5000.0, 7500.0, 10500.0)
@@ -25,8 +26,9 @@ DISTS = (0.0, 2500.0, 5000.0, 7500.0, 10500.0)
 
 def write_job(root: Path, controller: str, algo: str, particles: int, iterations: int, seed: int,
               disturbance: float, sse: float, chattering: float = 1.0, *, status: str = "ok",
-              version: str = "0.1.0") -> dict:
-    """One synthetic job folder with the keys collect_results and the report read."""
+              version: str = "0.1.0", extra: dict | None = None) -> dict:
+    """One synthetic job folder with the keys collect_results and the report read, plus
+    ``extra`` keys (objective, validation, bound_limited, stress, ...)."""
     h = f"h-{controller}-{algo}-{particles}-{iterations}-{int(disturbance)}-{seed}"
     res = {
         "controller": controller, "algo": algo, "variant": "paper", "particles": particles,
@@ -48,6 +50,7 @@ def write_job(root: Path, controller: str, algo: str, particles: int, iterations
             "solver": {"rtol": 1e-5}, "particles": particles, "iterations": iterations, "seed": seed,
         },
     }
+    res |= extra or {}
     d = root / f"{controller}_{algo}_i{particles}_t{iterations}_F{disturbance}_s{seed}"
     d.mkdir(parents=True)
     (d / "result.json").write_text(json.dumps(res, indent=1))
@@ -61,9 +64,15 @@ BASE = {("csmc", "pso"): 1000.0, ("csmc", "gsa"): 900.0, ("csmc", "psogsa"): 110
 CHATTER = {"pso": 5.0, "gsa": 3.0, "psogsa": 1.0}
 
 
-def make_grid(root: Path, *, seeds: int = 6, skip: tuple | None = None, rng_seed: int = 0) -> dict:
+#: ``extra(controller, algo, particles, iterations, seed, sse, chattering)`` -> extra result keys
+Extra = Callable[[str, str, int, int, int, float, float], dict]
+
+
+def make_grid(root: Path, *, seeds: int = 6, skip: tuple | None = None, rng_seed: int = 0,
+              extra: Extra | None = None) -> dict:
     """Grid at 10500 N over the Table II budgets; MSMC-PSOGSA also at (10, 20) with 3 seeds
-    (so claim 6 is inconclusive by n < 5). Returns {(c, a, p, i): [sse per seed]}."""
+    (so claim 6 is inconclusive by n < 5). Returns {(c, a, p, i): [sse per seed]}. The same
+    ``rng_seed`` gives the same SSEs and config hashes, whatever ``extra`` adds."""
     rng = np.random.default_rng(rng_seed)
     values: dict = {}
     cells = [(c, a, p, i) for (c, a) in BASE for p, i in BUDGETS] + [("msmc", "psogsa", 10, 20)]
@@ -74,7 +83,8 @@ def make_grid(root: Path, *, seeds: int = 6, skip: tuple | None = None, rng_seed
         for s in range(n):
             sse = BASE[(c, a)] * rng.uniform(0.98, 1.02)
             chat = CHATTER[a] * rng.uniform(0.9, 1.1)
-            write_job(root, c, a, p, i, s, 10500.0, sse, chat)
+            write_job(root, c, a, p, i, s, 10500.0, sse, chat,
+                      extra=extra(c, a, p, i, s, sse, chat) if extra else None)
             values.setdefault((c, a, p, i), []).append(sse)
     return values
 
@@ -255,6 +265,8 @@ def test_holm() -> None:
 
 def test_end_to_end_tiny_sweep(tmp_path) -> None:
     """20 real jobs (about 20 s on 2 busy cores), then the report on them through the CLI."""
+    from pipeline import sweep  # imports the simulator: only this test needs it
+
     env = {k: v for k, v in os.environ.items() if k not in (sweep.PLAN_ENV, "HYDRA_FULL_ERROR")}
     run = subprocess.run(
         [sys.executable, "-m", "pipeline", "run", "-m", "algo=pso,psogsa", "controller=msmc,csmc",
@@ -274,3 +286,182 @@ def test_end_to_end_tiny_sweep(tmp_path) -> None:
     claims = pd.read_csv(tmp_path / "outputs/report/claims.csv")
     assert len(claims) == 7
     assert all(v.startswith(("missing", "inconclusive", "holds", "does not hold")) for v in claims["verdict"])
+
+
+# -- claims under each set of assumptions ---------------------------------------------------
+def reversed_validation(c: str, a: str, p: int, i: int, s: int, sse: float, chat: float) -> dict:
+    """Held-out scores that reverse the tuning SSE's MSMC vs CSMC order (each job gets the
+    other controller's level), with stress entries that scale the held-out median."""
+    other = "csmc" if c == "msmc" else "msmc"
+    median = BASE[(other, a)] * sse / BASE[(c, a)]
+    stress = [{"label": "Ts=5 ms", "conditions": {"sample_time": 0.005}, "n_plants": 8,
+               "median_sse": 2.0 * median, "p90_sse": 3.0 * median, "worst_sse": None,
+               "unstable_fraction": 0.125 * (s % 3), "chattering": chat}]
+    return {"objective": {"kind": "mean", "level": None, "n_plants": 4}, "nominal_sse": sse, "bound_limited": [],
+            "validation": {"n_plants": 40, "median_sse": median, "p90_sse": 2.0 * median, "worst_sse": None,
+                           "unstable_fraction": 0.0, "chattering": chat, "spec": {"loads": [0, 15000]}},
+            "stress": stress}
+
+
+def matrix_of(out: Path) -> pd.DataFrame:
+    return pd.read_csv(out / "claims_matrix.csv", keep_default_na=False)
+
+
+@pytest.fixture(scope="module")
+def sets(tmp_path_factory) -> dict:
+    """Paper-literal grid; fair and robustness grids whose tuning SSE is the grid's (same seeds,
+    same config hashes) but whose held-out scores put CSMC below MSMC."""
+    tmp = tmp_path_factory.mktemp("sets")
+    make_grid(tmp / "grid")
+    make_grid(tmp / "fair", extra=reversed_validation)
+    make_grid(tmp / "robust", extra=reversed_validation)
+    out = tmp / "out"
+    rc = report.main([tmp / "grid"], out, fair=[tmp / "fair"], robustness=[tmp / "robust"])
+    return {"tmp": tmp, "out": out, "rc": rc}
+
+
+def test_matrix_one_column_per_set_and_held_out_columns_decide(sets) -> None:
+    assert sets["rc"] == 0
+    m = matrix_of(sets["out"])
+    names = ["paper-literal", "fair", "fair, held-out", "robust"]
+    assert list(m.columns) == ["claim", "statement"] + [c for n in names for c in (n, f"{n}: test, p")]
+    assert m["claim"].tolist() == list(range(1, 8))
+    v = m.set_index("claim")
+    # best_sse says MSMC < CSMC; the held-out median says the reverse
+    assert v.loc[1, "paper-literal"] == v.loc[1, "fair"] == "holds"
+    assert v.loc[1, "fair, held-out"] == v.loc[1, "robust"] == "does not hold"
+    # the robustness jobs share the grid's config hashes: deduplicated within their set only
+    assert not v.loc[1, "robust"].startswith("missing")
+    assert v.loc[1, "robust: test, p"].startswith("MWU Holm, p ")
+    assert v.loc[2, "paper-literal: test, p"].startswith("KW + range, p ")
+    # the held-out sets test chattering on validation_chattering (same values here): claim 5 holds
+    assert (v.loc[5, names] == "holds").all()
+    cl = pd.read_csv(sets["out"] / "claims.csv", keep_default_na=False)
+    assert cl["set"].tolist() == [n for n in names for _ in range(7)]
+    robust = cl[cl["set"] == "robust"].set_index("claim")
+    assert "held-out median SSE" in robust.loc[2, "detail"]
+    cp = pd.read_csv(sets["out"] / "comparisons.csv")
+    row = cp[(cp["set"] == "robust") & (cp["comparison"] == "PSO (5, 10): MSMC < CSMC")].iloc[0]
+    assert row["metric"] == "held-out median SSE" and row["median_x"] > row["median_y"]
+    text = (sets["out"] / "report.md").read_text()
+    assert "## Claims under each set of assumptions" in text
+    assert "| 1 | " + report.STATEMENTS[1] + " | **holds** (MWU Holm, p " in text
+
+
+def test_survival_sentences_follow_the_matrix(sets) -> None:
+    m = matrix_of(sets["out"])
+    text = (sets["out"] / "report.md").read_text()
+    section = text.split("### Which conclusions survive which assumptions\n\n")[1].split("\n\n")[0]
+    sentences = [line[2:] for line in section.splitlines()]
+    assert sentences == report.survival_sentences(m)
+    phrase = {"holds": "holds", "does not hold": "does not hold", "inconclusive": "is inconclusive",
+              "missing": "cannot be tested"}
+    sets_ = ["paper-literal", "fair", "fair, held-out", "robust"]
+    for r, sentence in zip(m.to_dict("records"), sentences, strict=True):
+        assert sentence.startswith(f"Claim {r['claim']} ({r['statement']}) ")
+        for name in sets_:
+            segment = next(seg for seg in sentence.split("; ") if f"*{name}*" in seg)
+            expected = phrase[r[name].split(" (")[0]]
+            assert expected in segment and segment.rfind(expected) < segment.index(f"*{name}*"), (sentence, name)
+    assert sentences[0].endswith("holds under *paper-literal* and *fair*; does not hold under "
+                                 "*fair, held-out* and *robust*.")
+    assert "holds under every set of assumptions tested" in sentences[4]
+
+
+def test_survival_sentences_from_a_given_matrix() -> None:
+    m = pd.DataFrame({"claim": [1, 2], "statement": ["A", "B"],
+                      "x": ["holds", "missing (no data for C)"], "x: test, p": ["MWU, p 0.01", "KW + range, p -"],
+                      "y, z": ["inconclusive (n < 5)", "missing (no data for D)"],
+                      "y, z: test, p": ["MWU, p 0.2; decided by the bounds", "KW + range, p -"]})
+    assert report.survival_sentences(m) == [
+        "Claim 1 (A) holds under *x*; is inconclusive under *y, z*; decided by the bounds under *y, z*.",
+        "Claim 2 (B) cannot be tested (cells missing) under every set of assumptions tested (*x* and *y, z*)."]
+
+
+def test_sets_given_no_folder_are_absent(sets, tmp_path) -> None:
+    out = tmp_path / "only_fair"
+    assert report.main([sets["tmp"] / "grid"], out, fair=[sets["tmp"] / "fair"]) == 0
+    m = matrix_of(out)
+    assert [c for c in m.columns if not c.endswith(": test, p")] == ["claim", "statement", "paper-literal", "fair",
+                                                                     "fair, held-out"]
+    text = (out / "report.md").read_text()
+    assert "| robust | --robustness |" in text and "not run (no --robustness folders)" in text
+    assert set(pd.read_csv(out / "stress.csv")["given_as"]) == {"--fair"}  # stress of the sets given only
+    assert report.main([sets["tmp"] / "grid"], tmp_path / "alone") == 0
+    assert list(matrix_of(tmp_path / "alone").columns) == ["claim", "statement", "paper-literal",
+                                                           "paper-literal: test, p"]
+
+
+def test_robustness_section_and_stress_csv(sets) -> None:
+    text = (sets["out"] / "report.md").read_text()
+    assert "## Robustness" in text
+    st = pd.read_csv(sets["out"] / "stress.csv")
+    assert set(st["given_as"]) == {"--fair", "--robustness"}
+    rob = st[st["given_as"] == "--robustness"].set_index(["controller", "algo", "particles", "iterations", "label"])
+    assert len(rob) == 6 * 3 + 1  # 6 pairs x Table II budgets, and MSMC-PSOGSA (10, 20)
+    jobs = [json.loads(p.read_text()) for p in sorted((sets["tmp"] / "robust").glob("msmc_pso_i5_t10_*/result.json"))]
+    row = rob.loc[("msmc", "pso", 5, 10, "Ts=5 ms")]
+    assert row["n"] == 6
+    assert row["median_sse"] == pytest.approx(np.median([j["stress"][0]["median_sse"] for j in jobs]), rel=1e-12)
+    assert row["unstable_fraction"] == np.median([j["stress"][0]["unstable_fraction"] for j in jobs])
+    assert row["conditions"] == '{"sample_time": 0.005}'
+
+
+def bounded_at(share: int, cell: tuple = ("msmc", "pso", 5, 10)) -> Extra:
+    """``cell``'s best gains on the c1 and K bounds for the first ``share`` seeds."""
+    def extra(c: str, a: str, p: int, i: int, s: int, sse: float, chat: float) -> dict:
+        return {"bound_limited": ["K", "c1"] if (c, a, p, i) == cell and s < share else []}
+    return extra
+
+
+@pytest.mark.parametrize("share", [3, 2, 0])
+def test_bound_limited_comparisons_flagged_when_and_only_when(tmp_path, share) -> None:
+    make_grid(tmp_path / "g", extra=bounded_at(share))  # 6 seeds: 3 = half -> bound-limited
+    assert report.main([tmp_path / "g"], tmp_path / "out") == 0
+    cp = pd.read_csv(tmp_path / "out" / "comparisons.csv", keep_default_na=False)
+    flagged = cp[cp["bound_limited"] != ""]
+    cl = pd.read_csv(tmp_path / "out" / "claims.csv", keep_default_na=False).set_index("claim")
+    text = (tmp_path / "out" / "report.md").read_text()
+    if share < 3:
+        assert flagged.empty and "decided by the bounds:" not in text
+        assert not cl["decided_by_bounds"].astype(str).eq("True").any()
+        return
+    involved = cp["comparison"].str.contains(r"PSO \(5, 10\): MSMC < CSMC|MSMC \(5, 10\): (?:PSO <|PSOGSA < PSO)")
+    assert flagged["comparison"].tolist() == cp.loc[involved, "comparison"].tolist() and len(flagged) == 3
+    assert set(flagged["bound_limited"]) == {"MSMC-PSO (5, 10): c1, K"}
+    # claims 1 and 3 (significant both ways here) and 5 are decided with a bound-limited cell
+    assert cl.index[cl["decided_by_bounds"].astype(str) == "True"].tolist() == [1, 3, 5]
+    assert "decided by the bounds: PSO (5, 10): MSMC < CSMC" in cl.loc[1, "detail"]
+    assert "decided by the bounds" not in cl.loc[4, "detail"]
+    m = matrix_of(tmp_path / "out").set_index("claim")
+    assert m.loc[1, "paper-literal: test, p"].endswith("; decided by the bounds")
+    assert "| MSMC-PSO (5, 10): c1, K |" in text
+    assert "3/6 seeds on a bound: c1, K" in text  # Table II's note in the report
+
+
+def test_cli_help_and_missing_fair_folder(tmp_path) -> None:
+    env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+    help_ = subprocess.run([sys.executable, "-m", "pipeline", "report", "--help"], cwd=tmp_path, env=env,
+                           capture_output=True, text=True, timeout=120)
+    assert help_.returncode == 0, help_.stderr[-2000:]
+    assert "--fair" in help_.stdout and "--robustness" in help_.stdout and "--out" in help_.stdout
+    make_grid(tmp_path / "g", seeds=5)
+    missing = tmp_path / "no_such_fair_folder"
+    rep = subprocess.run([sys.executable, "-m", "pipeline", "report", str(tmp_path / "g"), "--fair", str(missing),
+                          "--out", str(tmp_path / "out")], cwd=tmp_path, env=env, capture_output=True, text=True,
+                         timeout=120)
+    assert rep.returncode == 2
+    assert str(missing) in rep.stderr and "--fair" in rep.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_bound_limited_but_not_significant_is_not_decided_by_the_bounds(tmp_path) -> None:
+    # claim 6 compares MSMC-PSOGSA (25, 50) with (15, 30), not significantly (3-seed runner-up cell)
+    make_grid(tmp_path / "g", extra=bounded_at(6, ("msmc", "psogsa", 25, 50)))
+    assert report.main([tmp_path / "g"], tmp_path / "out") == 0
+    cp = pd.read_csv(tmp_path / "out" / "comparisons.csv", keep_default_na=False)
+    c6 = cp[cp["claim"] == 6].iloc[0]
+    assert c6["bound_limited"] == "MSMC-PSOGSA (25, 50): c1, K" and c6["p_raw"] >= 0.05 and c6["p_raw_reverse"] >= 0.05
+    cl = pd.read_csv(tmp_path / "out" / "claims.csv", keep_default_na=False).set_index("claim")
+    assert str(cl.loc[6, "decided_by_bounds"]) == "False" and "decided by the bounds" not in cl.loc[6, "detail"]
+    assert str(cl.loc[4, "decided_by_bounds"]) == "True"  # PSO < PSOGSA at (25, 50): significant

@@ -71,6 +71,147 @@ def test_collect_results_empty_folder(tmp_path):
     assert df.empty and "best_sse" in df.columns
 
 
+# -- robust objectives, validation, bounds, stress -----------------------------------------
+@pytest.fixture
+def robust_sweep(fake_sweep_factory):
+    return fake_sweep_factory("robust", robust=True, stress=True)
+
+
+def test_collect_results_reads_robust_keys(robust_sweep):
+    df = tables.collect_results([robust_sweep.root])
+    ok = df[df["status"] == "ok"].set_index("job_dir")
+    assert len(ok) == len(robust_sweep.jobs)
+    assert df["validation_n_plants"].dtype == "Int64" and df["validation_median_sse"].dtype == float
+    for job in robust_sweep.jobs:
+        row, val = ok.loc[job["job_dir"]], job["validation"]
+        assert row["objective"] == "mean" and row["nominal_sse"] == job["nominal_sse"]
+        assert row["bound_limited"] == {("c2", "c1"): "c1,c2", ("K",): "K", (): ""}[tuple(job["bound_limited"])]
+        assert row["validation_n_plants"] == 20
+        assert row["validation_median_sse"] == val["median_sse"] and row["validation_p90_sse"] == val["p90_sse"]
+        assert row["validation_unstable_fraction"] == val["unstable_fraction"]
+        assert row["validation_chattering"] == val["chattering"]
+        # null = not finite: unstable plants count as inf SSE
+        assert row["validation_worst_sse"] == (np.inf if val["worst_sse"] is None else val["worst_sse"])
+    assert set(ok["bound_limited"]) == {"c1,c2", "K", ""}
+
+
+def test_collect_results_without_robust_keys(results):
+    # results written before these keys existed: absent, not zero or "on no bound"
+    assert (results["objective"].dropna() == "nominal").all()
+    assert results.loc[results["status"] == "ok", "objective"].notna().all()
+    assert results["bound_limited"].isna().all()
+    assert results[["nominal_sse", *tables.VALIDATION_COLUMNS]].isna().all().all()
+
+
+def test_collect_results_tolerates_partial_and_odd_keys(tmp_path):
+    job = tmp_path / "s" / "j"
+    job.mkdir(parents=True)
+    (job / "result.json").write_text(json.dumps({
+        "controller": "msmc", "algo": "pso", "variant": "paper", "particles": 5, "iterations": 10,
+        "disturbance": 10500.0, "seed": 0, "status": "ok", "error": None, "best_sse": 3.0,
+        "objective": "worst", "bound_limited": "c1", "nominal_sse": None,
+        "validation": {"n_plants": 5, "median_sse": None, "unstable_fraction": 0.6, "chattering": None},
+        "stress": [{"label": "a", "median_sse": 1.0}, "not an entry"]}))
+    row = tables.collect_results([tmp_path / "s"]).iloc[0]
+    assert row["status"] == "ok" and row["objective"] == "nominal" and row["bound_limited"] is None
+    assert row["validation_median_sse"] == np.inf  # present and null: more than half unstable
+    assert np.isnan(row["validation_p90_sse"]) and np.isnan(row["validation_chattering"])  # absent / unranked
+    assert np.isnan(row["nominal_sse"])
+    stress = tables.collect_stress([tmp_path / "s"])
+    assert stress["label"].tolist() == ["a"] and stress["median_sse"].tolist() == [1.0]
+    assert stress["conditions"].tolist() == ["null"] and pd.isna(stress["n_plants"].iloc[0])
+
+
+def test_collect_stress_one_row_per_job_and_label(robust_sweep, fake_sweep):
+    st = tables.collect_stress([robust_sweep.root])
+    assert list(st.columns) == tables.STRESS_COLUMNS
+    assert len(st) == 2 * len(robust_sweep.jobs)  # the failed and the corrupt job have none
+    by = st.set_index(["job_dir", "label"])
+    for job in robust_sweep.jobs:
+        for entry in job["stress"]:
+            row = by.loc[(job["job_dir"], entry["label"])]
+            assert row["seed"] == job["seed"] and row["config_hash"] == job["config_hash"]
+            assert row["median_sse"] == entry["median_sse"] and row["unstable_fraction"] == entry["unstable_fraction"]
+            assert row["worst_sse"] == np.inf and json.loads(row["conditions"]) == entry["conditions"]
+    assert tables.collect_stress([robust_sweep.root]).equals(st)
+    empty = tables.collect_stress([fake_sweep.root])
+    assert empty.empty and list(empty.columns) == tables.STRESS_COLUMNS
+
+
+def _bound_note(sweep, c, a, p, i) -> str:
+    jobs = [j for j in sweep.jobs if (j["controller"], j["algo"], j["particles"], j["iterations"]) == (c, a, p, i)]
+    on = [j for j in jobs if j["bound_limited"]]
+    gains = [g for g in tables.GAINS if any(g in j["bound_limited"] for j in on)]
+    return f"{len(on)}/{len(jobs)} seeds on a bound: {', '.join(gains)}" if on else ""
+
+
+def test_table2_held_out_median_and_bound_marks(robust_sweep, tmp_path):
+    results = tables.collect_results([robust_sweep.root])
+    t2 = tables.table2(results)
+    assert list(dict.fromkeys(t2.columns.get_level_values("stat"))) == [
+        "median", "iqr", "best", "n", "validation_median", "bound_limited", "paper"]
+    marked = []
+    for c, a in PAIRS:
+        for p, i in t2.index:
+            val = [j["validation"]["median_sse"] for j in robust_sweep.jobs
+                   if (j["controller"], j["algo"], j["particles"], j["iterations"]) == (c, a, p, i)]
+            assert t2.loc[(p, i), (c, a, "validation_median")] == np.median(val)
+            note = _bound_note(robust_sweep, c, a, p, i)
+            assert t2.loc[(p, i), (c, a, "bound_limited")] == note
+            if note:
+                marked.append(f"{tables._label(c, a)} ({p}, {i}): {note}")
+    assert "MSMC PSO (5, 10): 1/2 seeds on a bound: c1, c2" in marked and len(marked) == 6
+    assert "held-out" in t2.attrs["caption"]
+
+    paths = tables.write_tables(results, tmp_path / "out")
+    flat = pd.read_csv(paths["table2.csv"], keep_default_na=False).set_index(["particles", "iterations"])
+    assert flat.loc[(5, 10), "msmc/pso/bound_limited"] == "1/2 seeds on a bound: c1, c2"
+    assert flat.loc[(5, 10), "msmc/psogsa/bound_limited"] == ""
+    held_out = t2.loc[(5, 10), ("msmc", "pso", "validation_median")]
+    assert float(flat.loc[(5, 10), "msmc/pso/validation_median"]) == held_out
+    md = paths["table2.md"].read_text()
+    assert md.count("\u2020") == len(marked) + 1  # one per marked cell, one heading the notes
+    assert all(f"- {m}\n" in md for m in marked)
+    assert f"n=2] \u2020; held-out {held_out:.4f}; paper" in md
+    tex = paths["table2.tex"].read_text()
+    assert tex.count("$^\\dagger$") == len(marked) + 1
+    assert " & ours & held-out & paper & " in tex
+    assert r"\multicolumn{19}{l}{\footnotesize MSMC PSO (5, 10): 1/2 seeds on a bound: c1, c2} \\" in tex
+
+    t3 = tables.table3(results)
+    assert {"validation_median", "bound_limited"} <= set(t3.columns)
+    md3 = paths["table3.md"].read_text()
+    assert "| held-out median SSE |" in md3.splitlines()[2]
+    for (c, a), row in t3.iterrows():
+        assert row["bound_limited"] == _bound_note(robust_sweep, c, a, row["particles"], row["iterations"])
+        assert (f"- {tables._label(c, a)} ({row['particles']}, {row['iterations']}): {row['bound_limited']}" in md3) \
+            == bool(row["bound_limited"])
+    back = pd.read_parquet(paths["results.parquet"])["bound_limited"]
+    # "" (on no bound) and missing (failed, corrupt jobs) stay distinct through parquet
+    assert back.astype(object).where(back.notna(), None).tolist() == results["bound_limited"].tolist()
+
+
+def test_held_out_median_over_seeds_that_have_it(fake_sweep_factory, tmp_path):
+    # one old job (no validation) in a cell of new ones: the median is over the new ones
+    sweep = fake_sweep_factory("mixed", robust=True, with_bad_jobs=False)
+    cell = [j for j in sweep.jobs if (j["controller"], j["algo"], j["particles"]) == ("csmc", "gsa", 5)]
+    job, other = sorted(cell, key=lambda j: j["seed"])
+    data = json.loads((Path(job["job_dir"]) / "result.json").read_text())
+    for key in ("validation", "bound_limited", "objective", "nominal_sse"):
+        del data[key]
+    (Path(job["job_dir"]) / "result.json").write_text(json.dumps(data))
+    # a null held-out median (more than half of the plants unstable) ranks worst, it is not dropped
+    unstable = next(j for j in sweep.jobs if (j["controller"], j["algo"], j["particles"], j["seed"]) == ("msmc", "pso", 5, 0))
+    data = json.loads((Path(unstable["job_dir"]) / "result.json").read_text())
+    data["validation"]["median_sse"] = None
+    (Path(unstable["job_dir"]) / "result.json").write_text(json.dumps(data))
+    t2 = tables.table2(tables.collect_results([sweep.root]))
+    assert t2.loc[(5, 10), ("msmc", "pso", "validation_median")] == np.inf
+    assert t2.loc[(5, 10), ("csmc", "gsa", "validation_median")] == other["validation"]["median_sse"]
+    assert t2.loc[(5, 10), ("csmc", "gsa", "bound_limited")] == ""  # seed 1 recorded none; seed 0 unknown
+    assert t2.loc[(5, 10), ("csmc", "gsa", "n")] == 2
+
+
 # -- Table II ------------------------------------------------------------------------------
 def test_table2_shape(results):
     t2 = tables.table2(results)

@@ -5,11 +5,11 @@ common random numbers, the validation and bound-limited records, the robust obje
 from __future__ import annotations
 
 import json
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from hydra import compose, initialize_config_dir
 
@@ -126,3 +126,13 @@ def test_robust_objectives_on_a_hand_made_ensemble():
     np.testing.assert_array_equal(aggregate(costs, "cvar", 0.9), [10.0, np.inf])
     with pytest.raises(ValueError, match="objective must be one of"):
         aggregate(costs, "nominal")
+
+
+def test_saved_trajectory_holds_the_input_between_controller_samples(tmp_path):
+    out = run_cli(["run", *TINY, "controller.sample_time=0.005", "name=zoh"], cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    traj = pd.read_parquet(next((tmp_path / "outputs" / "zoh").glob("*/trajectory.parquet")))
+    u = traj["u"].to_numpy()
+    assert len(u) == 500
+    np.testing.assert_array_equal(u, np.repeat(u[::5], 5))  # 5 ms holds on the 1 ms grid
+    assert np.count_nonzero(np.diff(u[::5])) > 10

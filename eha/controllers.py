@@ -158,23 +158,29 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     c1, c2, Q, K = gains[0], gains[1], gains[2], gains[3]
     code, phi, floor = int(ctrl[0]), ctrl[2], ctrl[3]
     f_ff = ctrl[4] * load if ctrl[1] != 0.0 else 0.0
-    g = (c / kc) * kv * math.sqrt(max(Pa - x3, floor) / 2.0)  # input gain of eq. (3)
     e1 = x1 - r
     if code == MSMC_CODE:
         S = x2 + x3 + c1 * e1 + c2 * z  # (6)
-        u = (  # (13), with the reaching law (11)
+        demand = (  # (13) times g, with the reaching law (11)
             -Q * limited(S / phi, 1.0, layer) - K * S
             + (k / m) * x1 + (f / m) * x2 - (s / m) * x3 + f_ff / m
             + (s / kc) * x2 + (kl / kc) * x3
             - c1 * x2 + c1 * r1 - c2 * x1 + c2 * r
-        ) / g
+        )
+        scale = 1.0
     else:
         a = (-k * x1 - f * x2 + s * x3 - f_ff) / m  # the model's acceleration, eq. (2)
         e2 = x2 - r1
         e3 = a - r2
         S = e3 + c2 * e2 + c1 * e1
-        u = (
+        demand = (
             -Q * limited(S / phi, 1.0, layer) - K * S - c2 * e3 - c1 * e2 + r3
             + (k / m) * x2 + (f / m) * a + (s / m) * ((s / kc) * x2 + (kl / kc) * x3)
-        ) / ((s / m) * g)
+        )
+        scale = s / m
+    # input gain of eq. (3); a symmetric valve retracts through Pa + x3, and u < 0 exactly
+    # when the demand is (g > 0)
+    drop = Pa + x3 if (p[9] != 0.0 and demand < 0.0) else Pa - x3
+    g = (c / kc) * kv * math.sqrt(max(drop, floor) / 2.0)
+    u = demand / g if code == MSMC_CODE else demand / (scale * g)
     return u, S

@@ -13,7 +13,10 @@ import numpy as np
 from ._jit import kernel
 
 # Positions of the packed parameter vector read by the compiled kernels.
-M, S_AREA, F_VISC, K_ELASTIC, K_LEAK, K_C, C_FLOW, K_V, P_SUPPLY = range(9)
+M, S_AREA, F_VISC, K_ELASTIC, K_LEAK, K_C, C_FLOW, K_V, P_SUPPLY, VALVE_FLOW = range(10)
+#: How the valve's flow depends on the load pressure: eq. (3) as printed, sqrt(Pa - x3) for
+#: either sign of u, or a symmetric critically lapped valve, sqrt(Pa + x3) for u < 0.
+VALVE_FLOWS = {"paper": 0, "symmetric": 1}
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,9 @@ class PlantParams:
         Oil density, N s^2/cm^4.
     u_max : float or None
         Servo-valve input saturation |u| <= u_max, V; ``None`` disables it.
+    valve_flow : {"paper", "symmetric"}
+        Pressure drop of the valve's flow: (Pa - x3)/2 whatever the sign of u, as eq. (3)
+        prints, or (Pa - sign(u) x3)/2, the retraction flow of a symmetric valve.
     """
 
     m: float = 0.33
@@ -60,8 +66,11 @@ class PlantParams:
     kc: float = 2.5e-4
     rho: float = 8.87e-7
     u_max: float | None = 10.0
+    valve_flow: str = "paper"
 
     def __post_init__(self) -> None:
+        if self.valve_flow not in VALVE_FLOWS:
+            raise ValueError(f"plant.valve_flow must be one of {list(VALVE_FLOWS)}, got {self.valve_flow!r}")
         for name in ("m", "s", "w", "Pa", "cd", "kv", "kc", "rho"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -90,7 +99,8 @@ class PlantParams:
     def packed(self) -> np.ndarray:
         """Parameters in the order the compiled kernels unpack them."""
         return np.array(
-            [self.m, self.s, self.f, self.k, self.kl, self.kc, self.c, self.kv, self.Pa],
+            [self.m, self.s, self.f, self.k, self.kl, self.kc, self.c, self.kv, self.Pa,
+             VALVE_FLOWS[self.valve_flow]],
             dtype=np.float64,
         )
 
@@ -102,7 +112,8 @@ def plant_derivatives(x1, x2, x3, u, load, p):
     Returns ``(x1', x2', x3')`` in cm/s, cm/s^2 and N/(cm^2 s).
     """
     m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    drop = Pa + x3 if (p[9] != 0.0 and u < 0.0) else Pa - x3  # twice the valve's pressure drop
     dx1 = x2  # (1)
     dx2 = (-k * x1 - f * x2 + s * x3 - load) / m  # (2)
-    dx3 = -(s / kc) * x2 - (kl / kc) * x3 + (c / kc) * math.sqrt(max(Pa - x3, 0.0) / 2.0) * kv * u  # (3)
+    dx3 = -(s / kc) * x2 - (kl / kc) * x3 + (c / kc) * math.sqrt(max(drop, 0.0) / 2.0) * kv * u  # (3)
     return dx1, dx2, dx3

@@ -96,7 +96,7 @@ def integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, s
     tc = ctrl[5]
     # the plant's parameters as values, not an array that the stage buffers might alias, so
     # that the compiler can keep its quotients out of the step loop
-    p = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8])
+    p = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
     atol = (atol[0], atol[1], atol[2])
     n_samples = int(round(duration / sample_time))
     store = samples_out.shape[0] >= n_samples and controls_out.shape[0] >= n_samples

@@ -35,6 +35,7 @@ class PlantConf:
     kc: float = MISSING
     rho: float = MISSING
     u_max: Optional[float] = 10.0
+    valve_flow: str = "paper"  # paper: sqrt(Pa - x3) for either sign of u; symmetric
 
 
 @dataclass
@@ -293,7 +294,7 @@ def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stre
 # Keys added after results were first published, with the value that reproduces them: at that
 # value a key is left out of the hash, so existing results keep their hash (and are reused).
 _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0,
-            ("solver", "sampled_rtol"): 1e-6}
+            ("solver", "sampled_rtol"): 1e-6, ("plant", "valve_flow"): "paper"}
 
 
 def job_config(cfg: DictConfig) -> dict[str, Any]:

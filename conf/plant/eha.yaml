@@ -12,3 +12,4 @@ kv: 0.017      # servo-valve gain, cm/V
 kc: 2.5e-4     # bulk modulus and volume coefficient, cm^5/N
 rho: 8.87e-7   # oil density, N s^2/cm^4
 u_max: 10.0    # valve input saturation, V; null disables it
+valve_flow: paper  # paper: flow through sqrt(Pa - x3) for any u; symmetric: sqrt(Pa + x3) for u < 0

@@ -119,3 +119,31 @@ def test_load_profile_is_felt_by_the_plant():
 def test_bad_load_profiles_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         eha.LoadProfile(**kwargs)
+
+
+def test_symmetric_valve_retracts_through_supply_plus_load_pressure():
+    from eha.plant import plant_derivatives
+
+    paper, sym = eha.PlantParams(), eha.PlantParams(valve_flow="symmetric")
+    x2, x3 = 2.0, 500.0
+    for plant, u, drop in ((sym, 3.0, paper.Pa - x3), (sym, -3.0, paper.Pa + x3), (paper, -3.0, paper.Pa - x3)):
+        expected = (-(paper.s / paper.kc) * x2 - (paper.kl / paper.kc) * x3
+                    + (paper.c / paper.kc) * np.sqrt(drop / 2.0) * paper.kv * u)  # eq. (3)
+        assert plant_derivatives(0.1, x2, x3, u, 100.0, plant.packed())[2] == pytest.approx(expected, rel=1e-14)
+    with pytest.raises(ValueError, match=r"plant.valve_flow must be one of \['paper', 'symmetric'\]"):
+        eha.PlantParams(valve_flow="spool")
+
+
+@pytest.mark.parametrize("controller", ["msmc", "csmc"])
+def test_symmetric_valve_matches_lsoda_and_its_sampled_definition(controller):
+    from reference_solution import sampled_reference_sse
+
+    scenario = eha.Scenario(plant=eha.PlantParams(valve_flow="symmetric"), disturbance=5000.0)
+    ours = eha.sse_batch(scenario, controller, GAINS[controller][None])
+    assert ours.status[0] == 0
+    assert ours.sse[0] != eha.sse(eha.Scenario(disturbance=5000.0), controller, GAINS[controller])
+    assert ours.sse[0] == pytest.approx(lsoda_sse(scenario, controller, GAINS[controller])[0], rel=1e-3)
+    gains = {"msmc": [300.0, 3000.0, 200.0, 100.0], "csmc": [3e5, 1000.0, 100.0, 300.0]}[controller]
+    digital = eha.CONTROLLERS[controller](sample_time=1e-3)
+    assert eha.sse(scenario, digital, np.array(gains)) == pytest.approx(
+        sampled_reference_sse(scenario, digital, gains), rel=1e-3)

@@ -5,8 +5,9 @@ in an ensemble batch against a single-plant batch, on the same gain sets in the 
   fair preset's box (conf/controller/*_fair.yaml: Q and K within what 1 kHz realises), scored
   by ``eha.sse_batch`` continuous and with ``sample_time`` 1 ms and 0.5 ms: ms per 8 s run,
   best of ``--repeats`` timed calls after a warm-up, and the median steps per run.
-* ``eha.sse_ensemble`` of the same 25 gain sets on 8 plants (+-20 %, 0-15 kN) against
-  ``eha.sse_batch`` of them on the nominal plant: ms per (gain set, plant) run.
+* ``eha.sse_ensemble`` of the same 25 gain sets on 8 plants (+-20 %, 0-15 kN) in one call,
+  against ``eha.sse_batch`` of them on the nominal plant and of the same 8 x 25 runs plant by
+  plant: ms per (gain set, plant) run.
 
 Run: ``python benchmarks/bench_assumptions.py``. Single core; the machine's other load shows
 in the numbers, which is why every comparison is measured side by side.
@@ -15,6 +16,7 @@ in the numbers, which is why every comparison is measured side by side.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 
 import numpy as np
@@ -77,8 +79,14 @@ def main() -> None:
             single = _best_ms(lambda: eha.sse_batch(scenario, ctrl, gains), args.repeats, N_SETS)
             batch = _best_ms(lambda: eha.sse_ensemble(scenario, ctrl, gains, members), args.repeats,
                              N_SETS * len(members))
+            # the same runs, one single-plant call per member (the batch saves these calls)
+            scenarios = [dataclasses.replace(scenario, plant=p, disturbance=float(f), model_plant=scenario.plant)
+                         for p, f in zip(members.plants, members.loads)]
+            looped = _best_ms(lambda: [eha.sse_batch(sc, ctrl, gains) for sc in scenarios], args.repeats,
+                              N_SETS * len(members))
             label = "continuous" if tc is None else "Tc = 1 ms, fair box"
-            print(f"{name:5} {label:20} single plant {single:7.2f}   per plant in the batch {batch:7.2f}")
+            print(f"{name:5} {label:20} nominal plant {single:7.2f}   per plant in the batch {batch:7.2f}"
+                  f"   the same runs plant by plant {looped:7.2f}")
 
 
 if __name__ == "__main__":

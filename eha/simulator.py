@@ -97,7 +97,7 @@ def check_timing(scenario: Scenario, controller: SlidingModeController) -> None:
 
 def _kernel_args(scenario: Scenario, controller: SlidingModeController,
                  plants: np.ndarray | None = None, loads: np.ndarray | None = None) -> tuple:
-    """Arguments of :func:`_sse_batch` after the gains; ``plants`` (m, 9) and ``loads`` (m,)
+    """Arguments of the batch kernels after the gains; ``plants`` (m, 9) and ``loads`` (m,)
     are the true plants and constant loads of an ensemble (default: the scenario's one)."""
     check_timing(scenario, controller)
     solver = scenario.solver
@@ -125,20 +125,18 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController,
 
 
 @kernel(inline="always")
-def _run(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
-         rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
-    """One closed-loop run, continuous or sampled-data (``ctrl[5]`` > 0 is the period Tc)."""
-    if ctrl[5] > 0.0:
-        return integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time,
-                                 r_samples, breakpoints, rtol, atol, h_max, max_steps, position_limit,
-                                 samples_out, controls_out)
+def _continuous(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
+                rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
+    """One continuous-time closed-loop run (``controls_out`` unused: u follows the state)."""
     return integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples,
                      breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out)
 
 
+# The batch loop is compiled once per kind of loop, continuous and sampled-data, so that a
+# process using one of them (the paper's runs: continuous) compiles only that integrator.
 @kernel
-def _sse_batch(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
-               rtol, atol, h_max, max_steps, position_limit):
+def _sse_batch_continuous(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples,
+                          breakpoints, rtol, atol, h_max, max_steps, position_limit):
     """SSE, status and steps of every gain set (rows of ``gains``) on every plant (rows of
     ``plants``, with its constant load), as (n_gains, n_plants) arrays."""
     n, m = gains.shape[0], plants.shape[0]
@@ -149,10 +147,32 @@ def _sse_batch(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_
     no_controls = np.empty((0, 3))
     for i in range(n):
         for j in range(m):
-            out[i, j], status[i, j], steps[i, j] = _run(
+            out[i, j], status[i, j], steps[i, j] = _continuous(
                 gains[i], ctrl, pm, plants[j], loads[j], ref, lp, u_max, duration, sample_time, r_samples,
                 breakpoints, rtol, atol, h_max, max_steps, position_limit, no_samples, no_controls)
     return out, status, steps
+
+
+@kernel
+def _sse_batch_sampled(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples,
+                       breakpoints, rtol, atol, h_max, max_steps, position_limit):
+    """:func:`_sse_batch_continuous` for a sampled-data controller (``ctrl[5]`` = Tc > 0)."""
+    n, m = gains.shape[0], plants.shape[0]
+    out = np.empty((n, m))
+    status = np.empty((n, m), dtype=np.int64)
+    steps = np.empty((n, m), dtype=np.int64)
+    no_samples = np.empty((0, 4))
+    no_controls = np.empty((0, 3))
+    for i in range(n):
+        for j in range(m):
+            out[i, j], status[i, j], steps[i, j] = integrate_sampled(
+                gains[i], ctrl, pm, plants[j], ref, loads[j], lp, u_max, duration, sample_time, r_samples,
+                breakpoints, rtol, atol, h_max, max_steps, position_limit, no_samples, no_controls)
+    return out, status, steps
+
+
+def _sse_batch(gains: np.ndarray, ctrl: np.ndarray, *args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (_sse_batch_sampled if ctrl[5] > 0.0 else _sse_batch_continuous)(gains, ctrl, *args)
 
 
 @kernel
@@ -235,10 +255,17 @@ def sse(scenario: Scenario, controller: str | SlidingModeController, gains) -> f
 
 
 @kernel
-def _simulate(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
-              rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
-    return _run(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
-                rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out)
+def _simulate_continuous(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples,
+                         breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
+    return _continuous(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples,
+                       breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out)
+
+
+@kernel
+def _simulate_sampled(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples,
+                      breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
+    return integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples,
+                             breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out)
 
 
 def simulate(scenario: Scenario, controller: str | SlidingModeController, gains) -> Trajectory:
@@ -258,7 +285,8 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     (c, pm, plants, loads, ref, lp, u_max, *rest) = _kernel_args(scenario, ctrl)
     samples = np.full((scenario.n_samples, N_STATES), np.nan)
     controls = np.full((scenario.n_samples, 3), np.nan)
-    value, status, steps = _simulate(g[0], c, pm, plants[0], loads[0], ref, lp, u_max, *rest, samples, controls)
+    run = _simulate_continuous if ctrl.sample_time is None else _simulate_sampled
+    value, status, steps = run(g[0], c, pm, plants[0], loads[0], ref, lp, u_max, *rest, samples, controls)
     t = scenario.sample_times()
     ref_values = reference_series(t, ref)
     if ctrl.sample_time is None:

@@ -93,11 +93,13 @@ def test_bad_arguments_raise_a_value_error_naming_them(call, words):
 
 def test_a_new_process_reuses_the_compiled_kernels():
     code = (
-        "import eha; from eha.simulator import _sse_batch; "
+        "import eha; from eha.simulator import _sse_batch_continuous as c, _sse_batch_sampled as s; "
         "eha.sse(eha.Scenario(duration=0.1), 'msmc', [1.0, 1.0, 1.0, 1.0]); "
-        "print(sum(_sse_batch.stats.cache_hits.values()), sum(_sse_batch.stats.cache_misses.values()))"
+        "eha.sse(eha.Scenario(duration=0.1), eha.MSMC(sample_time=1e-3), [1.0, 1.0, 1.0, 1.0]); "
+        "print(sum(sum(k.stats.cache_hits.values()) for k in (c, s)), "
+        "sum(sum(k.stats.cache_misses.values()) for k in (c, s)))"
     )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     hits, misses = map(int, out.stdout.split())
-    assert hits >= 1 and misses == 0
+    assert hits >= 2 and misses == 0

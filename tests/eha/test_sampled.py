@@ -18,6 +18,10 @@ GAINS = {
     "msmc": [[300.0, 3000.0, 200.0, 100.0], [2e4, 1e6, 1.0, 400.0]],
     "csmc": [[3e5, 1000.0, 100.0, 300.0], [1e6, 10.0, 1.0, 90.0]],
 }
+# Everywhere below: the moderate MSMC set above rings on the perturbed plant without load (SSE
+# 3906), where its SSE is ill-conditioned (two converged references, odeint at rtol 1e-10 and
+# 1e-12, differ by 6e-4), so the matrix uses a better damped one.
+WELL_DAMPED = {"msmc": [[1000.0, 1e4, 500.0, 300.0], GAINS["msmc"][1]], "csmc": GAINS["csmc"]}
 PERTURBED = eha.PlantParams(m=0.36, f=24.0, k=1100.0, kl=2.8e-3, kc=2.2e-4, Pa=1900.0, kv=0.0185)
 
 
@@ -51,7 +55,7 @@ def test_sampled_matches_its_definition(controller):
 @pytest.mark.parametrize("perturbed", [False, True])
 def test_sampled_matches_its_definition_everywhere(controller, tc, load, feedforward, perturbed):
     scenario, ctrl = _case(controller, tc, load, feedforward, PERTURBED if perturbed else None)
-    _check(scenario, ctrl, GAINS[controller])
+    _check(scenario, ctrl, WELL_DAMPED[controller])
 
 
 def test_sampled_with_load_profiles_and_estimate_matches_its_definition():

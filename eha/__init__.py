@@ -20,7 +20,8 @@ except PackageNotFoundError:  # running from a source tree that was not installe
 
 __all__ = [
     "CONTROLLERS", "CSMC", "GAIN_NAMES", "LOAD_PROFILES", "MSMC", "METRIC_NAMES", "REFERENCES",
-    "UNCERTAIN_PARAMETERS", "BatchResult", "Ensemble", "FilteredStep", "LoadProfile", "PlantEnsemble", "PlantParams", "Scenario", "ShapedSquareWave", "Sine", "SlidingModeController",
+    "UNCERTAIN_PARAMETERS", "BatchResult", "Ensemble", "FilteredStep", "LoadProfile", "PlantEnsemble",
+    "PlantParams", "Scenario", "ShapedSquareWave", "Sine", "SlidingModeController",
     "SolverSettings", "Trajectory", "compute_metrics", "evaluate_reference", "make_controller",
     "simulate", "sse", "sse_batch", "sse_ensemble",
 ]

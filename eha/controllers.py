@@ -182,5 +182,5 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     # when the demand is (g > 0)
     drop = Pa + x3 if (p[9] != 0.0 and demand < 0.0) else Pa - x3
     g = (c / kc) * kv * math.sqrt(max(drop, floor) / 2.0)
-    u = demand / g if code == MSMC_CODE else demand / (scale * g)
+    u = demand / (scale * g)  # 1.0 * g is g exactly: the MSMC's u is unchanged
     return u, S

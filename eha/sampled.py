@@ -142,7 +142,7 @@ def integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, s
             if t >= t_next - tol:
                 break
             stop, on_jump = t_next, False
-            if next_sample < n_samples and next_sample * sample_time < stop - tol:
+            if next_sample * sample_time < stop - tol:
                 stop = next_sample * sample_time
             if segment < n_bp and breakpoints[segment] < stop - tol:
                 stop, on_jump = breakpoints[segment], True

@@ -124,16 +124,9 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController,
     )
 
 
-@kernel(inline="always")
-def _continuous(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples, breakpoints,
-                rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
-    """One continuous-time closed-loop run (``controls_out`` unused: u follows the state)."""
-    return integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples,
-                     breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out)
-
-
 # The batch loop is compiled once per kind of loop, continuous and sampled-data, so that a
-# process using one of them (the paper's runs: continuous) compiles only that integrator.
+# process using one of them (the paper's runs: continuous) compiles only that integrator
+# (numba does not cache a kernel that takes the integrator as an argument).
 @kernel
 def _sse_batch_continuous(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples,
                           breakpoints, rtol, atol, h_max, max_steps, position_limit):
@@ -144,12 +137,11 @@ def _sse_batch_continuous(gains, ctrl, pm, plants, loads, ref, lp, u_max, durati
     status = np.empty((n, m), dtype=np.int64)
     steps = np.empty((n, m), dtype=np.int64)
     no_samples = np.empty((0, 4))
-    no_controls = np.empty((0, 3))
     for i in range(n):
         for j in range(m):
-            out[i, j], status[i, j], steps[i, j] = _continuous(
-                gains[i], ctrl, pm, plants[j], loads[j], ref, lp, u_max, duration, sample_time, r_samples,
-                breakpoints, rtol, atol, h_max, max_steps, position_limit, no_samples, no_controls)
+            out[i, j], status[i, j], steps[i, j] = integrate(
+                gains[i], ctrl, pm, plants[j], ref, loads[j], lp, u_max, duration, sample_time, r_samples,
+                breakpoints, rtol, atol, h_max, max_steps, position_limit, no_samples)
     return out, status, steps
 
 
@@ -254,20 +246,6 @@ def sse(scenario: Scenario, controller: str | SlidingModeController, gains) -> f
     return float(result[0]) if single else result
 
 
-@kernel
-def _simulate_continuous(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples,
-                         breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
-    return _continuous(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples,
-                       breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out)
-
-
-@kernel
-def _simulate_sampled(gains, ctrl, pm, p, base_load, ref, lp, u_max, duration, sample_time, r_samples,
-                      breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out):
-    return integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples,
-                             breakpoints, rtol, atol, h_max, max_steps, position_limit, samples_out, controls_out)
-
-
 def simulate(scenario: Scenario, controller: str | SlidingModeController, gains) -> Trajectory:
     """Simulate one gain set and return its sampled trajectory.
 
@@ -285,8 +263,11 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     (c, pm, plants, loads, ref, lp, u_max, *rest) = _kernel_args(scenario, ctrl)
     samples = np.full((scenario.n_samples, N_STATES), np.nan)
     controls = np.full((scenario.n_samples, 3), np.nan)
-    run = _simulate_continuous if ctrl.sample_time is None else _simulate_sampled
-    value, status, steps = run(g[0], c, pm, plants[0], loads[0], ref, lp, u_max, *rest, samples, controls)
+    if ctrl.sample_time is None:
+        value, status, steps = integrate(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest, samples)
+    else:
+        value, status, steps = integrate_sampled(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest,
+                                                 samples, controls)
     t = scenario.sample_times()
     ref_values = reference_series(t, ref)
     if ctrl.sample_time is None:

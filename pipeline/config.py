@@ -86,14 +86,12 @@ class StressConf:
 
 
 @dataclass
-class ValidationConf:
-    """The held-out ensemble every job's best gains are scored on (never tuned on)."""
+class ValidationConf(EnsembleConf):
+    """The held-out ensemble every job's best gains are scored on (never tuned on: its own
+    seed), and the stress conditions it is scored under besides the job's own."""
 
     n_plants: int = 32
-    spread: dict[str, float] = field(default_factory=lambda: _spread(0.2))
-    load: Optional[list[float]] = field(default_factory=lambda: [0.0, 15000.0])
     seed: int = 2
-    method: str = "lhs"
     stress: list[StressConf] = field(default_factory=list)
 
 

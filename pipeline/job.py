@@ -54,10 +54,14 @@ def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest:
         "config": job_config(cfg),
         "scenario": {"duration": float(cfg.duration), "sample_time": float(cfg.sample_time),
                      "reference": cfg.reference.kind},
-        "objective": {"kind": str(cfg.objective),
-                      "level": float(cfg.cvar_level) if cfg.objective == "cvar" else None,
-                      "n_plants": int(cfg.ensemble.n_plants) if cfg.objective != "nominal" else None},
+        "objective": _objective_record(cfg),
     }
+
+
+def _objective_record(cfg: DictConfig) -> dict[str, Any]:
+    return {"kind": str(cfg.objective),
+            "level": float(cfg.cvar_level) if cfg.objective == "cvar" else None,
+            "n_plants": int(cfg.ensemble.n_plants) if cfg.objective != "nominal" else None}
 
 
 def _add_validation(result: dict[str, Any], cfg: DictConfig, scenario: eha.Scenario,
@@ -109,8 +113,7 @@ def run_job(cfg: DictConfig, job_dir: str | Path) -> dict[str, Any]:
             # config); the tuning itself is kept
             result = _add_validation(result, cfg, scenario, controller)
             if "objective" not in result:  # written before objectives existed: nominal
-                result |= {"objective": _base_result(cfg, controller, digest)["objective"],
-                           "nominal_sse": result["best_sse"]}
+                result |= {"objective": _objective_record(cfg), "nominal_sse": result["best_sse"]}
             atomic_write_json(job_dir / "result.json", result)
             log.info("validation updated: %s", job_dir / "result.json")
         return result | {"skipped": True}

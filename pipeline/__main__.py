@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import sys
 
 
@@ -32,7 +33,7 @@ from omegaconf import DictConfig  # noqa: E402
 from . import sweep  # noqa: E402
 from .config import register_schemas  # noqa: E402
 from .io import is_storage_error, storage_message  # noqa: E402
-from .isolation import LAUNCHER_PID_ENV  # noqa: E402
+from .isolation import LAUNCHER_HOST_ENV, LAUNCHER_PID_ENV, launcher_is_local  # noqa: E402
 from .locks import FolderBusy, FolderLock  # noqa: E402
 from .progress import ProgressMonitor  # noqa: E402
 
@@ -102,7 +103,8 @@ def run_app(cfg: DictConfig) -> dict:
         launcher = os.environ.get(LAUNCHER_PID_ENV)
         if not launcher or int(launcher) == os.getpid():
             raise SweepStop(str(exc)) from None
-        os.kill(int(launcher), signal.SIGUSR1)
+        if launcher_is_local():  # elsewhere (a Ray node) the error ends the sweep when it is collected
+            os.kill(int(launcher), signal.SIGUSR1)
         raise
 
 
@@ -164,6 +166,7 @@ def _launch(app, command: str, args: list[str]) -> int:
         return _passthrough(app, command, args)
     os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach the code below instead of being printed
     os.environ[LAUNCHER_PID_ENV] = str(os.getpid())
+    os.environ[LAUNCHER_HOST_ENV] = socket.gethostname()
     started, since = time.perf_counter(), time.time()
     with contextlib.ExitStack() as stack:
         try:

@@ -17,6 +17,7 @@ import ctypes
 import json
 import os
 import signal
+import socket
 import sys
 import threading
 import time
@@ -26,6 +27,9 @@ from typing import Any
 
 #: Set by the launching process of a sweep to its pid, so its workers can end with it.
 LAUNCHER_PID_ENV = "EHA_SWEEP_PID"
+#: ... and to its host name: a job on another machine (a Ray node, a SLURM node) can neither
+#: signal nor watch that pid.
+LAUNCHER_HOST_ENV = "EHA_SWEEP_HOST"
 #: Exit status of a child whose work was interrupted (Ctrl-C): nothing was recorded.
 EXIT_INTERRUPTED = 130
 #: Exit status of a child that could not write its results (no space, read-only, ...).
@@ -69,6 +73,13 @@ class ChildOutcome:
     def last(self, kind: str) -> dict[str, Any] | None:
         """The last message of ``kind``, if any."""
         return next((m for m in reversed(self.messages) if m.get("kind") == kind), None)
+
+
+def launcher_is_local() -> bool:
+    """Whether the sweep's launching process runs on this machine (its host is not recorded:
+    yes, as before hosts were)."""
+    host = os.environ.get(LAUNCHER_HOST_ENV)
+    return not host or host == socket.gethostname()
 
 
 def fork_available() -> bool:

@@ -424,10 +424,12 @@ _watching = False
 
 def _watch_launcher() -> None:
     """In a sweep's worker process, end with the launching process (a killed launcher must
-    not leave its workers running on)."""
+    not leave its workers running on). Not on another machine than the launcher's (a Ray
+    node), where Ray ends the workers of a driver that is gone."""
     global _watching
     launcher = os.environ.get(isolation.LAUNCHER_PID_ENV)
-    if _watching or not launcher or int(launcher) == os.getpid() or not isolation.fork_available():
+    if (_watching or not launcher or int(launcher) == os.getpid() or not isolation.fork_available()
+            or not isolation.launcher_is_local()):
         return
     _watching = True
     isolation.watch_parent(os.getppid())

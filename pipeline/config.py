@@ -13,6 +13,7 @@ import json
 import math
 import re
 import typing
+import warnings
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -174,6 +175,11 @@ def register_schemas() -> None:
     cs.store(group="schema", name="controller", node=ControllerConf)
     cs.store(group="schema", name="algo", node=AlgoConf)
     cs.store(group="schema", name="reference", node=ReferenceConf)
+    # conf/hydra/launcher/ray.yaml takes the place of hydra-ray-launcher's `ray` (the same keys),
+    # and Hydra checks it against that schema of the same name, with a deprecation notice at each
+    # composition (its "automatic schema matching", still there in Hydra 1.3)
+    warnings.filterwarnings("ignore", message=r"\s*'hydra/launcher/ray' is validated against ConfigStore schema",
+                            category=UserWarning)
 
 
 def _choice(key: str, value: Any, choices: tuple[str, ...] | list[str]) -> None:

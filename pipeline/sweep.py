@@ -7,6 +7,7 @@ job's folder and config hash up front gives the skip count and the progress of a
 from __future__ import annotations
 
 import copy
+import importlib.util
 import json
 import os
 import re
@@ -135,6 +136,7 @@ def plan(command: str, args: list[str]) -> Plan:
         current = fixed
         base = _compose(config_name, fixed)
         multirun = multirun or str(base.hydra.mode) == "RunMode.MULTIRUN"
+        _check_launcher(base)
         if not multirun and len(fixed) != len(overrides):
             raise PlanError("sweep values (a,b or range()) need -m: python -m pipeline run -m ...")
         params = base.hydra.sweeper.get("params")
@@ -172,6 +174,21 @@ def plan(command: str, args: list[str]) -> Plan:
     p = Plan(command, multirun, tuple(jobs), root, float(runner.get("lock_wait", 0.0)),
              int(runner.get("retries", 1)), disk)
     return inspect(p) if command == "run" else p
+
+
+def _check_launcher(cfg: Any) -> None:
+    """Refuse a launcher whose plugin is not installed (conf/hydra/launcher/ray.yaml composes
+    without it, and would fail only once the sweep starts)."""
+    target = str(cfg.hydra.launcher.get("_target_") or "")
+    module = target.rpartition(".")[0]
+    try:
+        found = not module.startswith("hydra_plugins.") or importlib.util.find_spec(module) is not None
+    except ImportError:
+        found = False
+    if not found:
+        choice = cfg.hydra.runtime.choices.get("hydra/launcher")
+        extra = {"ray": " (python -m pip install -e '.[ray]')"}.get(choice, "")
+        raise PlanError(f"hydra/launcher={choice} needs the Hydra plugin {module}, which is not installed{extra}")
 
 
 def _workers(cfg: Any) -> int:

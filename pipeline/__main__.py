@@ -34,6 +34,7 @@ from . import sweep  # noqa: E402
 from .config import register_schemas  # noqa: E402
 from .io import is_storage_error, storage_message  # noqa: E402
 from .isolation import LAUNCHER_HOST_ENV, LAUNCHER_PID_ENV, launcher_is_local  # noqa: E402
+from .launch import planned_sweep  # noqa: E402
 from .locks import FolderBusy, FolderLock  # noqa: E402
 from .progress import ProgressMonitor  # noqa: E402
 
@@ -204,7 +205,7 @@ def _launch_rounds(app, command: str, args: list[str], p: sweep.Plan) -> int | N
                 sweep.write_manifest(p, args)
             monitor = ProgressMonitor(p) if p.multirun else contextlib.nullcontext()
             try:
-                with monitor:
+                with monitor, planned_sweep(p):
                     _run_app(app, command, args)
                 return None
             except SweepStop as exc:

@@ -1,0 +1,52 @@
+"""Hydra's basic sweeper, told what the pipeline's planner already knows.
+
+Before a sweep starts, :func:`pipeline.sweep.plan` has composed and validated every job and
+found which are up to date. Hydra's basic sweeper would then compose every job once more, one
+after the other in the launching process, before the first one starts
+(``validate_batch_is_legal``: about 0.17 s a job, 26 s of idle workers for the paper's
+150-job grid), and hand the up-to-date jobs to the workers too, each of which composes its
+config again only to find its result there. :func:`planned_sweep` skips both for the duration of
+a launch: the batch holds the plan's pending jobs only, and is not composed again in this
+process. A batch entry the plan does not know is launched as before (the job itself checks
+whether it is up to date).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Iterator, Sequence
+
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.plugins import Plugins
+
+from .sweep import Plan
+
+_BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
+
+
+def _hydras_basic_sweeper() -> type[BasicSweeper]:
+    # Hydra's plugin scan loads its plugin modules afresh: the class it instantiates is the
+    # one in its registry, not necessarily the one imported above
+    return Plugins.instance().class_name_to_class.get(_BASIC_SWEEPER, BasicSweeper)
+
+
+@contextlib.contextmanager
+def planned_sweep(plan: Plan) -> Iterator[None]:
+    """Within the block, Hydra's :class:`BasicSweeper` launches only ``plan``'s pending jobs
+    and does not compose their configs a second time in this process."""
+    up_to_date = {tuple(job.overrides) for job in plan.jobs if job.up_to_date}
+    sweeper = _hydras_basic_sweeper()
+    get_job_batch, validate = sweeper.get_job_batch, sweeper.validate_batch_is_legal
+
+    def pending_batch(self: BasicSweeper) -> Sequence[Sequence[str]]:
+        return [overrides for overrides in get_job_batch(self) if tuple(overrides) not in up_to_date]
+
+    def validated_by_the_plan(self: BasicSweeper, batch: Sequence[Sequence[str]]) -> None:
+        return None
+
+    sweeper.get_job_batch = pending_batch
+    sweeper.validate_batch_is_legal = validated_by_the_plan
+    try:
+        yield
+    finally:
+        sweeper.get_job_batch, sweeper.validate_batch_is_legal = get_job_batch, validate

@@ -1,0 +1,40 @@
+"""A launch hands Hydra's sweeper the plan's pending jobs only, composed once."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from pipeline.launch import _hydras_basic_sweeper, planned_sweep
+from pipeline.sweep import Plan, PlannedJob
+from test_cli import run_cli
+
+TINY = ["particles=2", "iterations=2", "duration=0.5"]
+
+
+def _plan(*jobs: tuple[str, bool]) -> Plan:
+    return Plan("run", True, tuple(PlannedJob((o,), Path(o), "hash", done) for o, done in jobs), Path("."))
+
+
+def test_the_sweeper_gets_the_pending_jobs_and_composes_nothing_within_the_block():
+    sweeper = _hydras_basic_sweeper()(max_batch_size=None)
+    sweeper.overrides, sweeper.batch_index = [[["seed=0"], ["seed=1"], ["seed=2"]]], 0
+    with planned_sweep(_plan(("seed=0", True), ("seed=1", False))):
+        # seed=2 is not in the plan: launched, the job itself checks whether it is up to date
+        assert sweeper.get_job_batch() == [["seed=1"], ["seed=2"]]
+        assert sweeper.validate_batch_is_legal([["no_such_key=1"]]) is None
+    sweeper.batch_index = 0
+    assert sweeper.get_job_batch() == [["seed=0"], ["seed=1"], ["seed=2"]]
+    assert type(sweeper).validate_batch_is_legal.__name__ == "validate_batch_is_legal"
+
+
+def test_a_grown_sweep_launches_only_its_new_job(tmp_path):
+    first = run_cli(["run", "-m", "seed=0,1", *TINY, "name=grown"], tmp_path)
+    assert first.returncode == 0, first.stderr
+    again = run_cli(["run", "-m", "seed=0,1,2", *TINY, "name=grown"], tmp_path)
+    assert again.returncode == 0, again.stderr
+    assert "(2 skipped as up to date, 1 computed)" in again.stdout
+    new = next((tmp_path / "outputs" / "grown").glob("*_s2"))
+    # the launcher numbered it as the batch's only job, not as the third of three
+    assert OmegaConf.load(new / ".hydra" / "hydra.yaml").hydra.job.num == 0

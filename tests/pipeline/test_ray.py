@@ -122,10 +122,14 @@ def _results(root: Path) -> dict[str, dict]:
 
 
 def _job_files(root: Path) -> dict[Path, tuple[int, bytes]]:
-    """Every file in the job folders (.hydra/ too) with its mtime and bytes, but those a skipping
-    job writes too: its log and its lock's description."""
-    return {p: (p.stat().st_mtime_ns, p.read_bytes()) for d in sorted(root.iterdir()) if d.is_dir()
-            for p in sorted(d.rglob("*")) if p.is_file() and p.name not in (".lock", "job.log")}
+    """Every file in the job folders (.hydra/ too) with its mtime and bytes, but what a job that
+    skips may write: its lock's description, and its log (compared without that line)."""
+    files = {p: (p.stat().st_mtime_ns, p.read_bytes()) for d in sorted(root.iterdir()) if d.is_dir()
+             for p in sorted(d.rglob("*")) if p.is_file() and p.name not in (".lock", "job.log")}
+    for log in sorted(root.glob("*/job.log")):
+        files[log] = (0, b"".join(line for line in log.read_bytes().splitlines(keepends=True)
+                                  if b"up to date, skipped" not in line))
+    return files
 
 
 @pytest.fixture(scope="module")
@@ -175,8 +179,6 @@ def test_ray_resumes_like_joblib(sweeps, ray_cluster):
     assert f"{N_JOBS} jobs in outputs/ray4 ({N_JOBS} up to date, skipped; 0 to run)" in proc.stdout
     assert f"{N_JOBS} ok, 0 failed, 0 missing ({N_JOBS} skipped as up to date, 0 computed)" in proc.stdout
     assert _job_files(ray_root) == before
-    for log in ray_root.glob("*/job.log"):
-        assert log.read_text().splitlines()[-1].endswith(f"up to date, skipped: {log.parent}")
 
 
 def test_a_job_on_another_host_neither_signals_nor_watches_the_launcher(monkeypatch):

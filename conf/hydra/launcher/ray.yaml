@@ -24,3 +24,4 @@ ray:
         EHA_SWEEP_HOST: ${oc.env:EHA_SWEEP_HOST,""}
   remote:
     num_cpus: 1        # jobs at once: the cluster's CPUs
+    max_retries: 3     # Ray runs a job again when its worker process dies (Ray's default)

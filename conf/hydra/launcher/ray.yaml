@@ -9,8 +9,9 @@
 #   - object_store_memory unset: the plugin sets 75 MB when it is missing, which ray.init refuses
 #     when it connects to an existing cluster.
 # Which cluster: ray.init.address (README, "On a Ray cluster"). `auto` is the RAY_ADDRESS
-# variable or the cluster last started on this machine with `ray start`, and an error if there
-# is none; host:port names a head node; null starts a throwaway local Ray instance instead.
+# variable or else a cluster running on this machine (`ray start`), and an error if there is
+# none; host:port names a head node; null is `auto` but starts a throwaway local Ray instance
+# where there is no cluster.
 _target_: hydra_plugins.hydra_ray_launcher.ray_launcher.RayLauncher
 ray:
   init:

@@ -23,7 +23,7 @@ from . import isolation, limits
 from .io import StorageError, atomic_path, atomic_write_json, is_storage_error, storage_message
 from .locks import FolderLock
 from .objective import aggregate
-from .recording import JobRecorder, read_recording
+from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording
 from .results import (ARTEFACT_FORMAT, ARTEFACTS, UnreadableArtefact, artefact_format, file_record,
                       is_up_to_date, load_result, migrate_artefacts, write_trajectory)
 from .validation import bound_limited, spec, validate_gains
@@ -454,8 +454,14 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
             done.count(batch.status, cost)
             return cost
 
-    with JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name,
-                     gain_names=controller.gain_names, bounds=controller.bounds_array()) as recorder:
+    # the job's identity inside its recording (its document and properties)
+    identity = {"name": job_dir.name, "controller": controller.name, "algo": algo, "variant": cfg.algo.variant,
+                "particles": int(cfg.particles), "iterations": iterations, "disturbance": float(cfg.disturbance),
+                "seed": int(cfg.seed), "version": eha.__version__, "config_hash": config_hash(cfg),
+                "config": job_config(cfg)}
+    with JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name, gain_names=controller.gain_names,
+                     bounds=controller.bounds_array(), job=identity, u_max=scenario.plant.u_max,
+                     live=live_url()) as recorder:
 
         def progress(state) -> None:
             recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost,
@@ -471,14 +477,19 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
         if not np.isfinite(opt.fun):
             raise AllDiverged(_all_failed_message(cfg, opt.nfev, done.solver_status))
         traj = eha.simulate(scenario, controller, opt.x)
-        recorder.log_trajectory({name: getattr(traj, name) for name in ("t", "r", "x1", "e", "x2", "x3", "u", "S")})
+        recorder.log_trajectory({name: getattr(traj, name) for name in ("t", *TRAJECTORY_SERIES)})
+        metrics = eha.compute_metrics(traj, scenario.plant.u_max)
+        best_gains = dict(zip(controller.gain_names, map(float, opt.x)))
+        recorder.log_result(best_gains=best_gains, best_sse=float(opt.fun),
+                            nominal_sse=float(traj.sse) if traj.status == "ok" else None, metrics=metrics,
+                            evaluations=int(opt.nfev), diverged=done.diverged,
+                            bound_limited=bound_limited(best_gains, controller.bounds))
         with atomic_path(job_dir / "trajectory.parquet") as tmp:
             write_trajectory(traj.to_pandas(), tmp)
 
-    metrics = eha.compute_metrics(traj, scenario.plant.u_max)
     return {
         "options": options,
-        "best_gains": dict(zip(controller.gain_names, map(float, opt.x))),
+        "best_gains": best_gains,
         "best_sse": float(opt.fun),
         "nominal_sse": float(traj.sse) if traj.status == "ok" else None,
         "metrics": metrics,

@@ -10,7 +10,14 @@ Artefact formats (``result["artefact_format"]``; a result without the key is for
    values (:func:`write_trajectory`); ``recording.rrd``: the trajectory on one entity,
    thinned to within 1e-5 of each signal's range, the optimiser in a chunk per entity (see
    :mod:`pipeline.recording`); a default job's folder: 0.42 MB (a chattering CSMC job's up
-   to 0.8 MB). :func:`migrate_artefacts` turns format 1 into 2 without recomputing.
+   to 0.8 MB).
+3. ``trajectory.parquet`` as in format 2; ``recording.rrd`` laid out for the viewer
+   (:mod:`pipeline.recording`): u_demand and z in the trajectory's batch, the +-u_max lines,
+   min/max aggregation, a tab per timeline opening on ``sim_time``, paused; the population
+   as fractions of the search box on unit squares, the cost as log10, the best gains as box
+   fractions; the job's document and recording properties.
+
+:func:`migrate_artefacts` turns format 1 or 2 into 3 without recomputing.
 """
 
 from __future__ import annotations
@@ -32,7 +39,7 @@ JOB_FILES = ("result.json", "trajectory.parquet", "recording.rrd")
 #: The files whose size and SHA-256 a result records (``files``): what resume checks.
 ARTEFACTS = ("trajectory.parquet", "recording.rrd")
 #: The format today's jobs write their artefacts in (see the module's docstring).
-ARTEFACT_FORMAT = 2
+ARTEFACT_FORMAT = 3
 #: Trajectory columns kept in float64: the sample times, exact on the sampling grid.
 #: Every other signal is stored in float32: its rounding (6e-8 relative) is far below the
 #: integrator's accuracy (``solver.rtol`` 1e-5, 1e-6 between a digital controller's samples),
@@ -152,8 +159,10 @@ def migrate_artefacts(job_dir: str | Path, result: dict[str, Any], *,
 
     Nothing is recomputed: the new ``trajectory.parquet`` is the old one's samples in
     today's types and compression (:func:`write_trajectory`); the new ``recording.rrd`` is
-    the old one's optimiser data with the trajectory logged again from the old parquet's
-    float64 samples (:func:`pipeline.recording.rebuild_recording`). Both new files are
+    the old one's optimiser data logged again in today's layout (the population's positions
+    normalised with the result's ``bounds``), with the trajectory logged again from the old
+    parquet's samples, and the job's document and properties from ``result``
+    (:func:`pipeline.recording.rebuild_recording`). Both new files are
     written to temporary files first and renamed into place only once both are whole, then
     result.json is rewritten. Killed between the renames and result.json, the job's
     checksums no longer match and the job is computed again (with the same result); no file
@@ -191,7 +200,7 @@ def migrate_artefacts(job_dir: str | Path, result: dict[str, Any], *,
     except Exception as exc:  # noqa: BLE001 - pyarrow raises many kinds for a damaged file
         raise UnreadableArtefact(f"{parquet} does not read: {exc}") from exc
     try:
-        record = read_optimiser_record(rrd)
+        record = read_optimiser_record(rrd, names)
     except (OSError, RecordingError) as exc:
         raise UnreadableArtefact(str(exc)) from exc
     trajectory = {name: frame[name].to_numpy(dtype=float)
@@ -199,7 +208,7 @@ def migrate_artefacts(job_dir: str | Path, result: dict[str, Any], *,
     with atomic_path(parquet) as new_parquet, atomic_path(rrd) as new_rrd:
         write_trajectory(frame, new_parquet)
         rebuild_recording(record, new_rrd, trajectory=trajectory, gain_names=names, bounds=bounds,
-                          recording_name=job_dir.name)
+                          recording_name=job_dir.name, result=result)
     migrated = result | {"files": {name: file_record(job_dir / name) for name in ARTEFACTS},
                          "artefact_format": ARTEFACT_FORMAT}
     atomic_write_json(job_dir / "result.json", migrated)

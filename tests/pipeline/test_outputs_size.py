@@ -25,7 +25,7 @@ from pipeline.recording import TRAJECTORY_SERIES, read_recording, recorded_traje
 from pipeline.results import ARTEFACT_FORMAT, ARTEFACTS, file_record, load_result, migrate_artefacts
 
 from test_cli import job_dirs, run_cli
-from test_recording import Format1Recorder, assert_thinned
+from test_recording import Format1Recorder, assert_same_optimiser, assert_thinned
 
 #: What a default job's folder (25 particles x 50 iterations, 8 s at 1 ms) may weigh, bytes.
 DEFAULT_JOB_BUDGET = 800_000
@@ -166,10 +166,8 @@ def assert_converted(folder: Path, before: dict, shrink: float = 1.0) -> None:
         assert traj[column].dtype == "float32"
         np.testing.assert_array_equal(traj[column].to_numpy(), old_traj[column].to_numpy(np.float32))
     rec, old_rec = read_recording(folder / "recording.rrd"), before["recording"]
-    optimiser = sorted(e for e in old_rec if e.startswith("optimiser"))
-    assert optimiser and optimiser == sorted(e for e in rec if e.startswith("optimiser"))
-    for entity in optimiser:
-        assert rec[entity].astype(str).equals(old_rec[entity].astype(str)), entity
+    # the optimiser's progress as it was, in today's layout (the population as box fractions)
+    assert_same_optimiser(old_rec, rec, result["gain_names"], [result["bounds"][g] for g in result["gain_names"]])
     assert_thinned(recorded_trajectory(rec), old_traj["t"].to_numpy(),
                    {c: old_traj[c].to_numpy() for c in TRAJECTORY_SERIES})
     after = folder_bytes(folder)
@@ -188,7 +186,7 @@ def test_a_job_of_the_earlier_format_is_rewritten_small_when_skipped(tmp_path, m
     for folder in folders:
         assert_converted(folder, before[folder])
         log = (folder / "job.log").read_text() if (folder / "job.log").exists() else out.stderr
-        assert "artefacts rewritten in format 2" in log
+        assert f"artefacts rewritten in format {ARTEFACT_FORMAT}" in log
     # converted once: the next run leaves every byte as it is
     converted = {f: {n: (f / n).read_bytes() for n in ("result.json", *ARTEFACTS)} for f in folders}
     again = run_cli(["run", "-m", *TINY, "seed=0,1", "name=old"], tmp_path)

@@ -100,11 +100,16 @@ def artefact_problem(job_dir: str | Path, result: dict[str, Any], *, checksum: b
     return None
 
 
-def is_up_to_date(job_dir: str | Path, config_hash: str, *, checksum: bool = False) -> bool:
+def is_up_to_date(job_dir: str | Path, config_hash: str, *, checksum: bool = False,
+                  convertible: bool | None = None) -> bool:
     """True if the job folder holds a finished, valid result of exactly this config.
 
     Its artefacts must be present with the sizes its result recorded; with ``checksum`` also
     with the same SHA-256 (what a job checks before it skips; planning a sweep checks sizes).
+    With ``convertible`` (by default: with ``checksum``, the job's own check) artefacts of an
+    earlier :data:`ARTEFACT_FORMAT` count too, since the job converts them when it skips
+    (:func:`migrate_artefacts`); without it (a sweep's plan), such a job is not up to date,
+    so that the sweep launches it rather than leave its artefacts in the old format.
     """
     job_dir = Path(job_dir)
     result = load_result(job_dir / "result.json")
@@ -112,6 +117,7 @@ def is_up_to_date(job_dir: str | Path, config_hash: str, *, checksum: bool = Fal
         result is not None
         and result.get("status") == "ok"
         and result.get("config_hash") == config_hash
+        and ((checksum if convertible is None else convertible) or artefact_format(result) >= ARTEFACT_FORMAT)
         and artefact_problem(job_dir, result, checksum=checksum) is None
     )
 

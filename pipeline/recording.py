@@ -50,9 +50,11 @@ What a recording holds (format 3 of :data:`pipeline.results.ARTEFACT_FORMAT`), b
     load), its best SSE, best gains (value, search box, fraction of the box, on a bound or
     not), the best run's metrics, the version, config hash and the config. The same keys are
     recording properties (``RecordingStream.send_property``; :func:`read_properties`), shown
-    in the viewer's recording panel: ``job`` (the identity, the config as JSON text) and
-    ``result`` (``best_sse``, ``nominal_sse``, ``evaluations``, ``diverged_evaluations``,
-    ``bound_limited``, ``best_gains.<gain>``, ``metrics.<name>``).
+    in the viewer's recording panel, and as the columns of its table of a sweep's recordings
+    (``python -m pipeline record``): ``job`` (controller, algo, variant, particles,
+    iterations, disturbance, seed, version, config_hash), ``result`` (``best_sse``,
+    ``nominal_sse``, ``evaluations``, ``diverged_evaluations``, ``bound_limited``,
+    ``best_gains.<gain>``, ``metrics.<name>``) and ``settings`` (``config``, as JSON text).
 ``optimiser/best_cost``
     On the ``iteration`` timeline: the best-so-far SSE (cm^2), as the job's ``history``.
 ``optimiser/log10_cost``
@@ -766,8 +768,9 @@ class JobRecorder:
     recording_id : str or uuid.UUID, optional
         The recording's id (default: a new one).
     job : Mapping, optional
-        The job's identity (see :func:`job_document`): sent as the ``job`` recording
-        property at once, and written into the ``job`` document by :meth:`log_result`.
+        The job's identity (see :func:`job_document`): sent as the ``job`` and ``settings``
+        recording properties at once, and written into the ``job`` document by
+        :meth:`log_result`.
     u_max : float, optional
         The valve's saturation (V): the limit lines of the control plot. None: no limits.
     live : str, optional
@@ -929,9 +932,14 @@ class JobRecorder:
             widths=2.0), static=True)
         for pair in self._pairs:
             self._log_plane_frame(pair)
-        # The config as one JSON field: a field costs about 0.5 kB of schema, and the config
-        # has 40-odd leaves (it is in the document too, one line a key).
-        self._send_property("job", self.job)
+        # The name is the recording's own. The config as one JSON field (a field costs about
+        # 0.5 kB of schema, and the config has 40-odd leaves; the document has it a line a
+        # key), in a property of its own named to sort after job and result: the viewer's
+        # table of a sweep's recordings has a column per field, by property name, and this
+        # one is wide.
+        self._send_property("job", {k: v for k, v in self.job.items() if k not in ("name", "config")})
+        if isinstance(self.job.get("config"), Mapping):
+            self._send_property("settings", {"config": json.dumps(self.job["config"], sort_keys=True)})
         # Until the job ends, a live viewer shows the identity; the file gets the final
         # document only (log_result), not two.
         self._log(JOB_ENTITY, rr.TextDocument(job_document(self.job, None, self.gain_names, self.bounds),
@@ -1405,9 +1413,9 @@ def read_recording(path: str | Path) -> dict[str, pd.DataFrame]:
 
 
 def read_properties(path: str | Path) -> dict[str, dict[str, Any]]:
-    """The recording properties of a recording: property name (``job``, ``result``;
-    ``RecordingInfo`` for Rerun's own name and start time) -> field -> value (a number,
-    string or boolean, or a list for a list).
+    """The recording properties of a recording: property name (``job``, ``result``,
+    ``settings``; ``RecordingInfo`` for Rerun's own name and start time) -> field -> value
+    (a number, string or boolean, or a list for a list).
 
     Raises
     ------

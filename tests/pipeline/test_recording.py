@@ -226,7 +226,8 @@ def test_a_job_recording_opens_readable(job_recording):
     props = read_properties(path)
     assert props["RecordingInfo"]["name"] == job_recording.name
     assert props["job"]["version"] == result["version"] and props["job"]["config_hash"] == result["config_hash"]
-    assert json.loads(props["job"]["config"]) == result["config"]
+    assert json.loads(props["settings"]["config"]) == result["config"]
+    assert props["job"]["controller"] == result["controller"] and "name" not in props["job"]
     assert props["result"]["best_sse"] == result["best_sse"]
     assert {g: props["result"][f"best_gains.{g}"] for g in result["gain_names"]} == result["best_gains"]
     assert {k: props["result"][f"metrics.{k}"] for k in result["metrics"]} == result["metrics"]

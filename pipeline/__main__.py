@@ -49,6 +49,7 @@ commands:
   figures DIR... [--out DIR]               Figures 2-4, convergence, heat maps
   report DIR... [--fair DIR...] [--robustness DIR...] [--baselines DIR...] [--out DIR]
                                            the paper's claims tested over seeds
+  record DIR [--out FILE]                  the sweep's jobs in one Rerun recording (DIR/sweep.rrd)
 
 options of run and evaluate:
   -m, --multirun   run: a sweep (comma lists, range(), experiment=...), jobs in parallel
@@ -64,7 +65,7 @@ options of run and evaluate:
 # conf/hydra/hydra_logging/pipeline.yaml (the launcher) at INFO instead of WARNING.
 VERBOSE_OVERRIDES = ("hydra.job_logging.handlers.console.level=INFO",
                      "hydra.hydra_logging.handlers.console.level=INFO")
-COMMANDS = ("run", "evaluate", "tables", "figures", "report")
+COMMANDS = ("run", "evaluate", "tables", "figures", "report", "record")
 
 
 def _prog() -> str:
@@ -349,7 +350,7 @@ _eha_tune_completion()
     if (( cword < first )); then
         return 0
     elif (( cword == first )); then
-        choices="run evaluate tables figures report --help"
+        choices="run evaluate tables figures report record --help"
     else
         case "${words[$first]}" in
             run|evaluate)
@@ -361,6 +362,7 @@ _eha_tune_completion()
             tables) [[ "$cur" == -* ]] && choices="--out --metrics --help" ;;
             figures) [[ "$cur" == -* ]] && choices="--out --help" ;;
             report) [[ "$cur" == -* ]] && choices="--fair --robustness --out --help" ;;
+            record) [[ "$cur" == -* ]] && choices="--out --help" ;;
         esac
     fi
     [[ -n "$choices" ]] && COMPREPLY=($(compgen -W "$choices" -- "$cur"))
@@ -453,6 +455,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"\ninterrupted: {command} wrote nothing half-done (every file is replaced whole)",
                   file=sys.stderr)
             return 130
+    if command == "record":
+        from . import record
+
+        return record.main(rest, prog=f"{_prog()} record")
     if command in ("run", "evaluate"):
         app = run_app if command == "run" else evaluate_app
         request = _completion_request(rest)

@@ -279,3 +279,20 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
         z=samples[:, 3], u=u, u_demand=u_demand, S=S, e=samples[:, 0] - ref_values[:, 0],
         status=STATUS_NAMES[int(status)], n_steps=int(steps), sse=float(value),
     )
+
+
+def compile_kernels(sampled: bool = False) -> None:
+    """Compile the kernels of a tuning job, or load them from numba's cache.
+
+    A batch of SSEs (the optimiser's and the validation's) and one trajectory, for
+    continuous control or, with ``sampled``, for a sampled-data controller. A sweep calls this
+    once before its workers start, so that they load the cache instead of each compiling the
+    same kernels at the same time.
+    """
+    ctrl = make_controller("msmc")
+    if sampled:
+        ctrl = type(ctrl)(sample_time=1e-3)
+    scenario = Scenario(duration=2e-3)
+    gains = ctrl.bounds_array().mean(axis=1)
+    sse_batch(scenario, ctrl, gains[None, :])
+    simulate(scenario, ctrl, gains)

@@ -1,4 +1,9 @@
-"""Hydra's basic sweeper, told what the pipeline's planner already knows.
+"""Starting a sweep: the kernels compiled once, and Hydra's basic sweeper told what the
+pipeline's planner already knows.
+
+:func:`compile_kernels` compiles (or loads) the simulator's kernels in the launching process
+before any worker starts, so that the workers load numba's cache instead of all compiling the
+same kernels at once on a fresh install.
 
 Before a sweep starts, :func:`pipeline.sweep.plan` has composed and validated every job and
 found which are up to date. Hydra's basic sweeper would then compose every job once more, one
@@ -28,6 +33,17 @@ def _hydras_basic_sweeper() -> type[BasicSweeper]:
     # Hydra's plugin scan loads its plugin modules afresh: the class it instantiates is the
     # one in its registry, not necessarily the one imported above
     return Plugins.instance().class_name_to_class.get(_BASIC_SWEEPER, BasicSweeper)
+
+
+def compile_kernels(plan: Plan) -> None:
+    """Compile the kernels the plan's pending jobs run (continuous and/or sampled-data
+    control), or load them from the cache; nothing when every job is up to date."""
+    from eha.simulator import compile_kernels as compile_eha
+
+    kinds = {job.config.get("controller", {}).get("sample_time") is not None
+             for job in plan.jobs if not job.up_to_date}
+    for sampled in sorted(kinds):
+        compile_eha(sampled=sampled)
 
 
 @contextlib.contextmanager

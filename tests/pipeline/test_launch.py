@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -38,3 +41,23 @@ def test_a_grown_sweep_launches_only_its_new_job(tmp_path):
     new = next((tmp_path / "outputs" / "grown").glob("*_s2"))
     # the launcher numbered it as the batch's only job, not as the third of three
     assert OmegaConf.load(new / ".hydra" / "hydra.yaml").hydra.job.num == 0
+
+
+def test_the_launcher_compiles_the_kernels_its_jobs_run(tmp_path):
+    # In a fresh process: after compile_kernels, the batch, trajectory and sampled-data kernels
+    # have their signatures (from numba's cache, warm in a test session), so a worker that
+    # runs a job finds them in the cache instead of compiling them again.
+    code = """
+import dataclasses, json
+from pipeline import launch, sweep
+from eha import simulator
+continuous = sweep.plan("run", ["-m", "seed=0,1", "name=continuous"])
+sampled = sweep.plan("run", ["-m", "seed=0,1", "controller.sample_time=0.001", "name=sampled"])
+launch.compile_kernels(dataclasses.replace(continuous, jobs=continuous.jobs + sampled.jobs))
+kernels = [simulator._sse_batch_continuous, simulator._sse_batch_sampled, simulator.integrate,
+           simulator.integrate_sampled, simulator._controls_at_samples]
+print(json.dumps([len(k.signatures) for k in kernels]))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout.splitlines()[-1]) == [1, 1, 1, 1, 1]

@@ -105,11 +105,11 @@ def is_up_to_date(job_dir: str | Path, config_hash: str, *, checksum: bool = Fal
     """True if the job folder holds a finished, valid result of exactly this config.
 
     Its artefacts must be present with the sizes its result recorded; with ``checksum`` also
-    with the same SHA-256 (what a job checks before it skips; planning a sweep checks sizes).
-    With ``convertible`` (by default: with ``checksum``, the job's own check) artefacts of an
-    earlier :data:`ARTEFACT_FORMAT` count too, since the job converts them when it skips
-    (:func:`migrate_artefacts`); without it (a sweep's plan), such a job is not up to date,
-    so that the sweep launches it rather than leave its artefacts in the old format.
+    with the same SHA-256 (what a job checks before it skips, and a sweep's plan, which does
+    not launch the jobs it finds up to date). With ``convertible`` (by default: with
+    ``checksum``) artefacts of an earlier :data:`ARTEFACT_FORMAT` count too, since the job
+    converts them when it skips (:func:`migrate_artefacts`); a sweep's plan passes False, so
+    that the sweep launches such a job rather than leave its artefacts in the old format.
     """
     job_dir = Path(job_dir)
     result = load_result(job_dir / "result.json")

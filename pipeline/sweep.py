@@ -233,7 +233,8 @@ def inspect(p: Plan) -> Plan:
     jobs, conflicts = [], []
     for job in p.jobs:
         result = load_result(job.job_dir / "result.json")
-        up_to_date = not job.force and is_up_to_date(job.job_dir, job.config_hash)
+        # with checksums, as the job itself checks: a job counted up to date is not launched
+        up_to_date = not job.force and is_up_to_date(job.job_dir, job.config_hash, checksum=True, convertible=False)
         if (not up_to_date and not job.force and not job.replace_other_config and result is not None and result.get("status") == "ok"
                 and result.get("config_hash") != job.config_hash and isinstance(result.get("config"), dict)):
             diff = config_difference(result["config"], job.config)

@@ -229,7 +229,7 @@ _BEST_HALF_SIZE = 0.035
 _TICKS = (0.0, 0.25, 0.5, 0.75, 1.0)
 #: How far the planes' visible range reaches past the unit square (tick labels, markers on
 #: the edge), in box fractions.
-_PLANE_MARGIN = (-0.16, 1.08)
+_PLANE_MARGIN = (-0.2, 1.08)
 #: A gain within this fraction of its box's width from a bound is on it (the rule of
 #: ``pipeline.validation.BOUND_MARGIN``, for a recording made without the result's list).
 _BOUND_MARGIN = 1e-3
@@ -642,12 +642,16 @@ def _flat(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 def _property(values: Mapping[str, Any]) -> rr.AnyValues | None:
     """A recording property of plain values: numbers, strings, booleans and lists of numbers
-    as they are, ``None`` as ``"null"``, anything else as JSON text; None if empty."""
+    as they are, anything else as JSON text; a ``None`` is left out (Rerun fixes a field's
+    type the first time a process logs its name, so a field must not be text for one job and
+    a number for the next); None if nothing is left."""
     fields: dict[str, Any] = {}
     for key, value in values.items():
         if value is None:
-            value = "null"
-        elif isinstance(value, (list, tuple)) and value and all(
+            continue
+        if isinstance(value, np.generic):
+            value = value.item()
+        if isinstance(value, (list, tuple)) and value and all(
                 isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
             value = [float(v) for v in value]
         elif not isinstance(value, (bool, int, float, str)):
@@ -1151,12 +1155,18 @@ class JobRecorder:
             within 1e-3 of the box's width from one.
         """
         self._raise_write_error()
-        outcome = {"best_gains": dict(best_gains), "best_sse": best_sse, "nominal_sse": nominal_sse,
-                   "metrics": dict(metrics or {}), "evaluations": evaluations, "diverged": diverged,
+        # Numbers as floats (and counts as ints), so that a field keeps its type from job to job.
+        metrics = {k: float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
+                   for k, v in (metrics or {}).items()}
+        outcome = {"best_gains": {k: float(v) for k, v in best_gains.items()}, "best_sse": float(best_sse),
+                   "nominal_sse": None if nominal_sse is None else float(nominal_sse), "metrics": metrics,
+                   "evaluations": None if evaluations is None else int(evaluations),
+                   "diverged": None if diverged is None else int(diverged),
                    "bound_limited": None if bound_limited is None else list(bound_limited)}
         self._send_property("result", {
-            "best_sse": best_sse, "nominal_sse": nominal_sse, "evaluations": evaluations,
-            "diverged_evaluations": diverged, "bound_limited": json.dumps(outcome["bound_limited"]),
+            "best_sse": outcome["best_sse"], "nominal_sse": outcome["nominal_sse"],
+            "evaluations": outcome["evaluations"], "diverged_evaluations": outcome["diverged"],
+            "bound_limited": json.dumps(outcome["bound_limited"]),
             **_flat({"best_gains": {name: float(best_gains[name]) for name in self.gain_names if name in best_gains},
                      "metrics": outcome["metrics"]})})
         self._log(JOB_ENTITY, rr.TextDocument(job_document(self.job, outcome, self.gain_names, self.bounds),

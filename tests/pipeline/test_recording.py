@@ -419,6 +419,20 @@ def test_job_document(tmp_path):
     assert "Running" in running and "best SSE" not in running
 
 
+def test_properties_keep_their_types_from_job_to_job(tmp_path):
+    """Rerun fixes a property field's type the first time a process logs its name: a job
+    without a nominal SSE must not make the next job's a string (and so lose it)."""
+    for i, nominal in enumerate([None, 2.5]):
+        with JobRecorder(tmp_path / f"{i}.rrd", recording_name="x", gain_names=GAINS, bounds=BOUNDS, job=JOB) as rec:
+            rec.log_result(best_gains=dict(zip(GAINS, [1, 2, 3, 4])), best_sse=2, nominal_sse=nominal,
+                           metrics={"iae": 1, "sse": 2.0}, evaluations=10, diverged=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        first, second = (read_properties(tmp_path / f"{i}.rrd")["result"] for i in range(2))
+    assert "nominal_sse" not in first and second["nominal_sse"] == 2.5
+    assert second["metrics.iae"] == 1.0 and second["best_gains.c1"] == 1.0 and second["evaluations"] == 10
+
+
 def test_recording_metadata_and_blueprint(tmp_path):
     path = tmp_path / "recording.rrd"
     _write(path, np.random.default_rng(2), iterations=2)
@@ -501,49 +515,49 @@ def _free_port() -> int:
 
 @pytest.mark.skipif(not os.path.exists(recording.rerun_executable()), reason="no rerun CLI")
 def test_a_job_streams_live_to_a_viewer(tmp_path):
-    """With ``live``, the same recording (same id) reaches a gRPC server (here the rerun CLI
-    saving what it receives, as a viewer would show it) while the file is written as ever."""
-    port = _free_port()
-    received = tmp_path / "received.rrd"
-    server = subprocess.Popen([recording.rerun_executable(), "--port", str(port), "--save", str(received)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                              env=dict(os.environ, RUST_LOG="error"))
+    """With ``live``, the same recording (same id) reaches a gRPC server, here one that
+    ``rr.serve_grpc`` hosts in this process (as a viewer's would), while the file is written
+    as ever; a client that connects later (the rerun CLI, saving what it is sent) gets it all."""
+    server = rr.RecordingStream("eha-live-test-server", recording_id="server")
+    url = server.serve_grpc(grpc_port=_free_port())
     try:
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.1)
         path = tmp_path / "recording.rrd"
         steps = list(_optimisation(np.random.default_rng(13), iterations=3))
         with JobRecorder(path, recording_name="live-job", gain_names=GAINS, bounds=BOUNDS, job=JOB,
-                         u_max=U_MAX, live=f"rerun+http://127.0.0.1:{port}/proxy") as rec:
+                         u_max=U_MAX, live=url) as rec:
             assert rec._live is not None
             for it, pos, costs, best in steps:
                 rec.log_iteration(it, pos, costs, best)
             rec.log_trajectory(_trajectory(500))
             rec.log_result(**_outcome(steps))
         [store] = RrdReader(path).recordings()
-        deadline = time.monotonic() + 20
-        while time.monotonic() < deadline:  # the server writes as it receives
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")  # no footer: the server still writes
-                    reader = RrdReader(received)
-                    entities = {c.entity_path for c in reader.stream()}
-                if {"/trajectory", "/optimiser/population/c1_c2", "/job"} <= entities:
-                    break
-            except Exception:  # noqa: BLE001 - not written yet
-                pass
-            time.sleep(0.2)
-        else:
-            pytest.fail(f"the live stream did not arrive: {received}")
-        assert [(s.application_id, s.recording_id) for s in reader.recordings()] == [(APPLICATION_ID, store.recording_id)]
+        received = tmp_path / "received.rrd"
+        client = subprocess.Popen([recording.rerun_executable(), url, "--save", str(received),
+                                   "--port", str(_free_port())],
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ, RUST_LOG="error"))
+        try:
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:  # the client writes as it receives
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")  # no footer: it is still writing
+                        reader = RrdReader(received)
+                        ours = [s for s in reader.recordings() if s.application_id == APPLICATION_ID]
+                        entities = {c.entity_path for c in reader.stream(store=ours[0])} if ours else set()
+                    if {"/trajectory", "/optimiser/population/c1_c2", "/job"} <= entities:
+                        break
+                except Exception:  # noqa: BLE001 - not written yet
+                    pass
+                time.sleep(0.2)
+            else:
+                pytest.fail(f"the live stream did not arrive: {received}")
+        finally:
+            client.terminate()
+            client.wait(10)
+        assert [s.recording_id for s in ours] == [store.recording_id]
     finally:
-        server.terminate()
-        server.wait(10)
-    # the file is complete and the same as without the live stream
+        server.disconnect()
+    # the file is complete, as without the live stream
     assert len(read_recording(path)["optimiser/best_cost"]) == 3
 
 
@@ -919,3 +933,16 @@ def test_corrupt_recording_is_a_recording_error(tmp_path, good_recording):
         read_recording(tmp_path / "missing.rrd")
     with pytest.raises(RecordingError):
         read_properties(garbage)
+
+
+def test_the_screenshot_script_turns_a_blueprint_to_the_optimiser_tab():
+    """(The script itself needs a viewer and a Vulkan driver: run by hand, README.)"""
+    from pipeline.screenshot import _optimiser_tab
+
+    blueprint = {"/container/a": {"ContainerBlueprint": {"container_kind": "Tabs", "active_tab": "container/run",
+                                                          "contents": ["container/run", "container/opt"]}},
+                 "/container/run": {"ContainerBlueprint": {"container_kind": "Grid", "contents": []}},
+                 "/time_panel": {"TimePanelBlueprint": {"timeline": "sim_time", "play_state": "Paused"}}}
+    turned = _optimiser_tab(blueprint)
+    assert turned["/container/a"]["ContainerBlueprint"]["active_tab"] == "container/opt"
+    assert turned["/time_panel"]["TimePanelBlueprint"] == {"timeline": "iteration", "play_state": "Paused"}

@@ -760,6 +760,50 @@ def test_rebuild_recording_brings_an_earlier_format_up_to_date(tmp_path, legacy)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new.rrd", "old.rrd"]
 
 
+def test_a_format2_job_folder_is_brought_to_format_3(tmp_path, monkeypatch):
+    """The migration path of a job folder: a sweep's plan launches a job of format 2 (it is not
+    up to date), the job skips as up to date and rebuilds its recording in today's layout
+    (job._reuse -> results.migrate_artefacts -> rebuild_recording); nothing is recomputed."""
+    import json
+
+    from hydra.core.global_hydra import GlobalHydra
+
+    import pipeline.job as job_module
+    from pipeline import sweep
+    from pipeline.config import register_schemas
+    from pipeline.results import ARTEFACT_FORMAT, ARTEFACTS, file_record, load_result
+
+    monkeypatch.chdir(tmp_path)
+    register_schemas()
+    args = ["particles=3", "iterations=2", "duration=1.0", "name=f2"]
+    [job] = sweep.plan("run", args).jobs
+    try:
+        cfg = sweep._compose("config", [*job.overrides, "runner.isolate=false"])
+    finally:
+        GlobalHydra.instance().clear()
+    with monkeypatch.context() as m:
+        m.setattr(job_module, "JobRecorder", Format2Recorder)
+        first = job_module.run_job(cfg, job.job_dir)
+    result = load_result(job.job_dir / "result.json") | {"artefact_format": 2}
+    (job.job_dir / "result.json").write_text(json.dumps(result))
+    before = read_recording(job.job_dir / "recording.rrd")
+    assert "optimiser/iteration_cost/min" in before and "job" not in before
+    assert not sweep.plan("run", args).jobs[0].up_to_date  # launched, so that it converts
+
+    again = job_module.run_job(cfg, job.job_dir)
+    assert again["skipped"] and again["best_sse"] == first["best_sse"]
+    converted = load_result(job.job_dir / "result.json")
+    assert converted["artefact_format"] == ARTEFACT_FORMAT == 3
+    assert converted["files"] == {name: file_record(job.job_dir / name) for name in ARTEFACTS}
+    assert {k for k in converted if converted[k] != result.get(k)} == {"artefact_format", "files"}
+    after = read_recording(job.job_dir / "recording.rrd")
+    bounds = [converted["bounds"][g] for g in converted["gain_names"]]
+    assert_same_optimiser(before, after, converted["gain_names"], bounds)
+    assert recording._number(converted["best_sse"]) in after["job"]["TextDocument:text"].iloc[-1]
+    assert _blueprint(job.job_dir / "recording.rrd")["/time_panel"]["TimePanelBlueprint:timeline"] == ["sim_time"]
+    assert sweep.plan("run", args).jobs[0].up_to_date
+
+
 def test_rebuild_recording_refuses_a_cut_short_source(tmp_path, good_recording):
     source = tmp_path / "old.rrd"
     source.write_bytes(good_recording[: len(good_recording) // 2])

@@ -26,6 +26,7 @@ from .objective import aggregate
 from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording
 from .results import (ARTEFACT_FORMAT, ARTEFACTS, UnreadableArtefact, artefact_format, file_record,
                       is_up_to_date, load_result, migrate_artefacts, write_trajectory)
+from .stopwatch import Stopwatch
 from .validation import bound_limited, spec, validate_gains
 
 log = logging.getLogger(__name__)
@@ -358,15 +359,19 @@ def _compute(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Scenario
 
     ``earlier`` holds why earlier attempts ended (recorded as ``attempt_errors``)."""
     progress = _Progress(send)
+    clock = Stopwatch()
     result = _base_result(cfg, controller, digest)
     if earlier:
         result["attempt_errors"] = list(earlier)
     try:
-        result |= _tune(cfg, scenario, controller, job_dir, progress)
-        result = _add_validation(result, cfg, scenario, controller)
-        result["files"] = {name: file_record(job_dir / name) for name in ARTEFACTS}
+        result |= _tune(cfg, scenario, controller, job_dir, progress, clock)
+        with clock.section("validation"):
+            result = _add_validation(result, cfg, scenario, controller)
+        with clock.section("checksums"):
+            result["files"] = {name: file_record(job_dir / name) for name in ARTEFACTS}
+        wall_time = time.perf_counter() - started
         result |= {"status": "ok", "error": None, "attempts": attempt, "solver_status": progress.solver_status,
-                   "wall_time_s": time.perf_counter() - started, "finished_at": time.time()}
+                   "wall_time_s": wall_time, "timings_s": clock.breakdown(wall_time), "finished_at": time.time()}
         # result.json last: a folder counts as done only once it carries this config's hash
         atomic_write_json(job_dir / "result.json", result)
         log.info("ok: %s", job_dir / "result.json")
@@ -436,12 +441,13 @@ def _watch_launcher() -> None:
 
 
 def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController,
-          job_dir: Path, done: _Progress) -> dict[str, Any]:
+          job_dir: Path, done: _Progress, clock: Stopwatch) -> dict[str, Any]:
     algo, iterations = cfg.algo.name, int(cfg.iterations)
     options = algo_options(cfg)
     if cfg.objective == "nominal":
         def objective(gains: np.ndarray) -> np.ndarray:
-            batch = eha.sse_batch(scenario, controller, gains)
+            with clock.section("simulation"):
+                batch = eha.sse_batch(scenario, controller, gains)
             done.count(batch.status, batch.sse)
             return batch.sse
     else:
@@ -449,7 +455,8 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
         members = build_ensemble(cfg.ensemble, "ensemble").draw(scenario.plant, scenario.disturbance)
 
         def objective(gains: np.ndarray) -> np.ndarray:
-            batch = eha.sse_ensemble(scenario, controller, gains, members)
+            with clock.section("simulation"):
+                batch = eha.sse_ensemble(scenario, controller, gains, members)
             cost = aggregate(batch.sse, str(cfg.objective), float(cfg.cvar_level))
             done.count(batch.status, cost)
             return cost
@@ -459,33 +466,41 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
                 "particles": int(cfg.particles), "iterations": iterations, "disturbance": float(cfg.disturbance),
                 "seed": int(cfg.seed), "version": eha.__version__, "config_hash": config_hash(cfg),
                 "config": job_config(cfg)}
-    with JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name, gain_names=controller.gain_names,
-                     bounds=controller.bounds_array(), job=identity, u_max=scenario.plant.u_max,
-                     live=live_url()) as recorder:
+    with clock.section("recording"):
+        recorder = JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name,
+                               gain_names=controller.gain_names, bounds=controller.bounds_array(), job=identity,
+                               u_max=scenario.plant.u_max, live=live_url())
+    with recorder:
 
         def progress(state) -> None:
-            recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost,
-                                   population=bool(cfg.record_population))
+            with clock.section("recording"):
+                recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost,
+                                       population=bool(cfg.record_population))
             done.iteration(state.nfev, state.best_cost)
             log.info("%s %s iteration %d/%d: best SSE %.6g, diverged so far %d/%d",
                      controller.name, algo, state.iteration, iterations, state.best_cost,
                      done.diverged, state.nfev)
 
-        opt = minimize(objective, controller.bounds_array(), algo, particles=int(cfg.particles),
-                       iterations=iterations, rng=int(cfg.seed), variant=cfg.algo.variant,
-                       callback=progress, **options)
+        with clock.section("optimiser"):
+            opt = minimize(objective, controller.bounds_array(), algo, particles=int(cfg.particles),
+                           iterations=iterations, rng=int(cfg.seed), variant=cfg.algo.variant,
+                           callback=progress, **options)
         if not np.isfinite(opt.fun):
             raise AllDiverged(_all_failed_message(cfg, opt.nfev, done.solver_status))
-        traj = eha.simulate(scenario, controller, opt.x)
-        recorder.log_trajectory({name: getattr(traj, name) for name in ("t", *TRAJECTORY_SERIES)})
+        with clock.section("simulation"):
+            traj = eha.simulate(scenario, controller, opt.x)
         metrics = eha.compute_metrics(traj, scenario.plant.u_max)
         best_gains = dict(zip(controller.gain_names, map(float, opt.x)))
-        recorder.log_result(best_gains=best_gains, best_sse=float(opt.fun),
-                            nominal_sse=float(traj.sse) if traj.status == "ok" else None, metrics=metrics,
-                            evaluations=int(opt.nfev), diverged=done.diverged,
-                            bound_limited=bound_limited(best_gains, controller.bounds))
-        with atomic_path(job_dir / "trajectory.parquet") as tmp:
+        with clock.section("recording"):
+            recorder.log_trajectory({name: getattr(traj, name) for name in ("t", *TRAJECTORY_SERIES)})
+            recorder.log_result(best_gains=best_gains, best_sse=float(opt.fun),
+                                nominal_sse=float(traj.sse) if traj.status == "ok" else None, metrics=metrics,
+                                evaluations=int(opt.nfev), diverged=done.diverged,
+                                bound_limited=bound_limited(best_gains, controller.bounds))
+        with clock.section("trajectory_file"), atomic_path(job_dir / "trajectory.parquet") as tmp:
             write_trajectory(traj.to_pandas(), tmp)
+        with clock.section("recording"):
+            recorder.close()
 
     return {
         "options": options,

@@ -109,6 +109,10 @@ def test_job_results_parse_and_match_their_configs(runs, monkeypatch):
         assert 0 <= result["diverged_evaluations"] <= result["evaluations"]
         assert result["metrics"]["sse"] == pytest.approx(result["best_sse"], rel=1e-9)
         assert result["wall_time_s"] > 0 and result["version"]
+        # where the job's time went: each part >= 0, together its wall time
+        assert {"simulation", "optimiser", "recording", "validation", "other"} <= set(result["timings_s"])
+        assert min(result["timings_s"].values()) >= 0
+        assert sum(result["timings_s"].values()) == pytest.approx(result["wall_time_s"], abs=2e-3)
         assert not list(d.glob(".*.tmp"))
 
 

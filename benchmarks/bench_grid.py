@@ -1,9 +1,16 @@
 """Wall time of the paper's grid (experiment=grid, one seed) on this machine's cores.
 
 Runs ``python -m pipeline run experiment=grid seed=0`` into a fresh sweep folder (``name=bench_grid``
-by default, forced recomputation) and reports the elapsed time against the 5-minute target,
-the number of simulations, and, as the baseline measured in the same run, the sum of the jobs'
+by default, forced recomputation) and reports the elapsed time against the 100 s target, the
+number of simulations, and, as the baseline measured in the same run, the sum of the jobs'
 own wall times: what one worker would have needed, so the ratio is the parallel speed-up.
+
+Then where the time went, from each job's ``timings_s`` (exclusive sections of its wall time:
+simulations of the optimiser and of the best gains, validation on the held-out plants, the
+optimiser's own work, the recording, the trajectory file, checksums, the rest of the job) and,
+outside the jobs, the launch: the workers' time not spent in a job (Hydra composing and
+starting each job, joblib's dispatch, the workers' start, idle ends of the sweep), as
+``workers x elapsed - sum of job times``.
 
 Usage: ``python benchmarks/bench_grid.py [--name bench_grid] [extra overrides...]``
 """
@@ -21,6 +28,7 @@ from pathlib import Path
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--name", default="bench_grid")
+    parser.add_argument("--workers", type=int, default=2, help="the launcher's n_jobs (default 2)")
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
     cmd = [sys.executable, "-m", "pipeline", "run", "experiment=grid", "seed=0", f"name={args.name}", "force=true",
@@ -38,7 +46,21 @@ def main() -> int:
     print("|---:|---:|---:|---:|---:|---:|")
     print(f"| {len(results)} | {evaluations} | {elapsed:.1f} | {job_time:.1f} | {job_time / elapsed:.2f} "
           f"| {1e3 * elapsed / evaluations:.2f} |")
-    print(f"target: under 300 s -> {'met' if elapsed < 300 else 'NOT met'}")
+    print(f"target: at most 100 s -> {'met' if elapsed <= 100 else 'NOT met'}\n")
+
+    parts: dict[str, float] = {}
+    for r in results:
+        for name, seconds in r.get("timings_s", {}).items():
+            parts[name] = parts.get(name, 0.0) + seconds
+    workers = args.workers
+    parts["launch (outside the jobs)"] = max(workers * elapsed - job_time, 0.0)
+    total = sum(parts.values())
+    simulation = parts.get("simulation", 0.0) + parts.get("validation", 0.0)
+    print(f"| where the {workers} workers' time went | s | share |")
+    print("|---|---:|---:|")
+    for name, seconds in sorted(parts.items(), key=lambda kv: -kv[1]):
+        print(f"| {name} | {seconds:.1f} | {100 * seconds / total:.1f} % |")
+    print(f"\nnot simulation: {100 * (1 - simulation / total):.1f} % of the workers' time (target < 10 %)")
     return 0
 
 

@@ -8,8 +8,11 @@ For each controller, 25 seeded random gain sets within the default bounds are sc
   compiled right-hand side ``eha.closed_loop.closed_loop_rhs`` from Python, edge to edge of the
   square wave with ``t_eval`` at the samples;
 * LSODA as above on the same equations run as plain Python (numba disabled), the same 25 gain
-  sets: the baseline a scipy user writing the model in Python would have, and the one the
-  100x target is read against;
+  sets (our kernels' own source, arrays and all, interpreted);
+* the lean scipy loop (``benchmarks/lean_lsoda.py``): the closed loop as a scalar plain-Python
+  right-hand side with ``math``, ``solve_ivp(method="LSODA", rtol=1e-6, atol=1e-9)`` edge to edge
+  of the square wave, sharing no code with ``eha``: the baseline the 150x target is read
+  against (DESIGN.md), and an independent check of the SSE;
 * the largest relative SSE error of ours against the LSODA rtol-1e-10 reference.
 
 It also reports the first-call time of a fresh subprocess (numba cache=True, so nothing is
@@ -31,6 +34,9 @@ import eha
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "eha"))
 from reference_solution import lsoda_sse  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from lean_lsoda import lean_sse  # noqa: E402
 
 N_SETS = 25
 SEED = 2024
@@ -68,10 +74,17 @@ def bench(controller: str, scenario: eha.Scenario, repeats: int, py_func: bool) 
     lsoda_ms = (time.perf_counter() - t0) / n * 1e3
     nfev = np.mean([e for _, e in lsoda])
 
+    t0 = time.perf_counter()
+    lean = [lean_sse(controller, g) for g in gains]
+    lean_ms = (time.perf_counter() - t0) / n * 1e3
+
     reference = np.array([lsoda_sse(scenario, controller, g)[0] for g in gains])
     err = np.abs(result.sse / reference - 1.0)
     lsoda_err = np.abs(np.array([s for s, _ in lsoda]) / reference - 1.0)
+    lean_err = np.abs(np.array([s for s, _ in lean]) / reference - 1.0)
     out = dict(ours_ms=ours_ms, lsoda_ms=lsoda_ms, ratio=lsoda_ms / ours_ms,
+               lean_ms=lean_ms, ratio_lean=lean_ms / ours_ms, lean_nfev=np.mean([e for _, e in lean]),
+               lean_err=lean_err.max(),
                steps=result.n_steps.mean(), max_steps=result.n_steps.max(), nfev=nfev,
                err=err.max(), lsoda_err=lsoda_err.max(), n_bad=int(result.diverged.sum()))
     if py_func:
@@ -120,8 +133,11 @@ def main() -> None:
         r = bench(controller, scenario, args.repeats, args.py_func)
         print(f"{controller:5} {r['ours_ms']:11.3f} {r['lsoda_ms']:12.1f} {r['ratio']:7.1f} {r['steps']:6.0f} "
               f"{r['max_steps']:7d} {r['nfev']:10.0f} {r['err']:11.2e} {r['lsoda_err']:14.2e} {r['n_bad']:8d}")
+        print(f"      lean scipy loop (scalar plain-Python RHS, LSODA rtol 1e-6): {r['lean_ms']:.0f} ms/run, "
+              f"{r['lean_nfev']:.0f} RHS calls, max rel err {r['lean_err']:.1e}; ratio {r['ratio_lean']:.0f} "
+              f"(target >= 150)")
         if "lsoda_py_ms" in r:
-            print(f"      LSODA with the same equations as plain Python (numba disabled): "
+            print(f"      LSODA with our kernels' source as plain Python (numba disabled): "
                   f"{r['lsoda_py_ms']:.0f} ms/run, ratio {r['ratio_py']:.0f}")
 
     fresh = subprocess.run([sys.executable, "-c", _FRESH], capture_output=True, text=True, check=True)

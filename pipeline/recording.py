@@ -80,7 +80,7 @@ carries its own Arrow schema, about 1 kB, and a slow job used to store more sche
 
 The blueprint (:func:`default_blueprint`) opens on the best run: a tab per timeline (Rerun's
 views draw only the timeline the time panel shows, rerun-io/rerun#6828), the time panel on
-``sim_time`` and paused, every plot over its whole timeline, the job document beside them.
+``sim_time`` and paused, every plot over its whole timeline, the job document among them.
 Open a result with ``rerun path/to/recording.rrd``. :func:`read_recording` reads one back,
 and raises :class:`RecordingError` for a file that is not a complete recording.
 
@@ -90,8 +90,8 @@ normalised with the job's search box; the trajectory logged again from the job's
 
 Written against rerun-sdk 0.41 (``rr.Scalars``, ``rr.TimeColumn``, ``rr.SeriesLines`` with
 ``aggregation_policy``, ``rr.TextDocument``, ``rr.AnyValues``, ``RecordingStream.send_columns``,
-``send_property``, ``connect_grpc``, ``rr.ChunkBatcherConfig``, ``rr.send_chunks``,
-``rerun.chunk.RrdReader``, ``rrb.Tabs``, ``rrb.TimePanel``, ``rrb.VisibleTimeRange``).
+``send_property``, ``connect_grpc``, ``rr.ChunkBatcherConfig``, ``rerun.chunk.RrdReader``,
+``rrb.Tabs``, ``rrb.Grid``, ``rrb.TimePanel``, ``rrb.VisualBounds2D``).
 """
 
 from __future__ import annotations
@@ -166,15 +166,16 @@ TRAJECTORY_REL_TOL = 1e-5
 ITERATION_TIMELINE = "iteration"
 SIM_TIMELINE = "sim_time"
 
-# Colours that read on the viewer's dark theme and on its light one (Okabe-Ito hues of middle
-# lightness: no black, white, yellow or navy).
-GREY = (150, 150, 150)
-SKY = (86, 180, 233)
-GREEN = (0, 158, 115)
-ORANGE = (230, 159, 0)
+# Colours that read on the viewer's dark theme and on its light one: Okabe-Ito hues at a
+# middle luminance, each at least 3.2:1 against the dark background and against the light
+# (the non-text contrast of WCAG 1.4.11; black, white, yellow and sky blue fail one of them).
+GREY = (128, 128, 128)
+BLUE = (0, 127, 198)
+GREEN = (0, 145, 100)
+ORANGE = (200, 120, 0)
 VERMILLION = (213, 94, 0)
-PURPLE = (204, 121, 167)
-BEST_RGB = (0, 200, 120)
+PURPLE = (180, 100, 150)
+BEST_RGB = (0, 150, 90)
 
 #: The entity of the best run's trajectory: one batch of scalars per sample, in the order of
 #: :data:`TRAJECTORY_SERIES`.
@@ -186,12 +187,12 @@ TRAJECTORY_SERIES: dict[str, tuple[str, tuple[int, int, int]]] = {
     "u_demand": ("control demand u_demand [V]", PURPLE),
     "u": ("valve input u [V]", ORANGE),
     "r": ("reference r [cm]", GREY),
-    "x1": ("position x1 [cm]", SKY),
+    "x1": ("position x1 [cm]", BLUE),
     "e": ("error e = x1 - r [cm]", VERMILLION),
     "x2": ("velocity x2 [cm/s]", GREEN),
     "x3": ("load pressure x3 [N/cm^2]", PURPLE),
     "S": ("sliding variable S", GREEN),
-    "z": ("integral of the error z [cm s]", SKY),
+    "z": ("integral of the error z [cm s]", BLUE),
 }
 #: The batch of the earlier format (2), which had neither u_demand nor z.
 FORMAT2_SERIES = ("r", "x1", "e", "x2", "x3", "u", "S")
@@ -203,7 +204,7 @@ JOB_ENTITY = "job"
 BEST_COST_ENTITY = "optimiser/best_cost"
 LOG_COST_ENTITY = "optimiser/log10_cost"
 #: Series of :data:`LOG_COST_ENTITY`'s batch: (legend label, colour, line width in points).
-LOG_COST_SERIES = (("best so far", SKY, 3.0), ("population min", GREEN, 1.5),
+LOG_COST_SERIES = (("best so far", BLUE, 3.0), ("population min", GREEN, 1.5),
                    ("population median", ORANGE, 1.5))
 GAIN_FRACTION_ENTITY = "optimiser/best_gains_fraction"
 #: Entities of the earlier formats (1, 2), read by :func:`read_optimiser_record`: the
@@ -211,18 +212,18 @@ GAIN_FRACTION_ENTITY = "optimiser/best_gains_fraction"
 ITERATION_COST_ENTITY = "optimiser/iteration_cost"
 BEST_GAINS_ENTITY = "optimiser/best_gains"
 POPULATION_ENTITY = "optimiser/population"
-_GAIN_COLORS = (SKY, VERMILLION, GREEN, PURPLE, ORANGE, GREY)
+_GAIN_COLORS = (BLUE, VERMILLION, GREEN, PURPLE, ORANGE, GREY)
 
 # Population colours, low SSE (good) -> high (bad), cool to warm; a diverged particle
 # (non-finite cost) is grey, so it stands out without distorting the ramp.
-_RAMP = np.array([SKY, PURPLE, VERMILLION], float)
+_RAMP = np.array([BLUE, PURPLE, VERMILLION], float)
 _DIVERGED_RGB = np.array(GREY, dtype=np.uint8)
 #: Radii in user-interface points (negative, in Rerun's convention): the same size whatever
 #: the zoom, so a particle on the box's edge stays visible.
 _PARTICLE_RADIUS = -3.5
 _LINE_RADIUS = -0.75
 _GRID_RADIUS = -0.4
-_GRID_RGB = (105, 105, 105)
+_GRID_RGB = (110, 110, 110)
 #: Half the side of the square drawn around the best-so-far particle, in box fractions.
 _BEST_HALF_SIZE = 0.035
 #: Where the ticks of the gain planes go, in box fractions.
@@ -267,7 +268,7 @@ def cost_colors(costs: np.ndarray) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        Shape ``(n, 3)`` ``uint8`` colours from sky blue (the lowest log10 SSE of this
+        Shape ``(n, 3)`` ``uint8`` colours from blue (the lowest log10 SSE of this
         population) through purple to vermillion (the highest), normalised within the
         population so the ramp always spans the current spread; non-finite costs are grey.
     """

@@ -194,6 +194,8 @@ def test_a_job_recording_opens_readable(job_recording):
     assert panel["TimePanelBlueprint:play_state"] == [rrb.components.PlayState.Paused.value]
     tabs = [c for c in blueprint.values() if c.get("ContainerBlueprint:container_kind") == [rrb.components.ContainerKind.Tabs.value]]
     assert len(tabs) == 1 and tabs[0]["ContainerBlueprint:active_tab"][0] == tabs[0]["ContainerBlueprint:contents"][0]
+    # no view narrows its range: a time series spans its whole timeline, a plane is latest-at
+    assert not any(k.startswith("VisibleTimeRanges") for c in blueprint.values() for k in c)
     names = {c["ViewBlueprint:display_name"][0] for c in blueprint.values() if "ViewBlueprint:display_name" in c}
     assert {"Job", "Integral of the error z [cm s]"} <= names
 
@@ -398,9 +400,36 @@ def test_optimiser_round_trip(tmp_path):
 
 def test_gain_colours_and_labels():
     colors = recording.cost_colors(np.array([1.0, 10.0, 100.0, np.inf]))
-    assert colors[0].tolist() == list(recording.SKY) and colors[2].tolist() == list(recording.VERMILLION)
+    assert colors[0].tolist() == list(recording.BLUE) and colors[2].tolist() == list(recording.VERMILLION)
     assert colors[3].tolist() == list(recording.GREY)  # diverged
     assert recording._number(82031.69592) == "82,031.7" and recording._number(0.0) == "0"
+
+
+def _contrast(a, b) -> float:
+    """WCAG contrast ratio of two sRGB colours."""
+    def luminance(c):
+        lin = [v / 12.92 if v <= 0.03928 else ((v + 0.055) / 1.055) ** 2.4 for v in np.asarray(c[:3]) / 255]
+        return 0.2126 * lin[0] + 0.7152 * lin[1] + 0.0722 * lin[2]
+    hi, lo = sorted([luminance(a), luminance(b)], reverse=True)
+    return (hi + 0.05) / (lo + 0.05)
+
+
+def test_colours_read_on_both_themes_and_differ_within_a_plot():
+    """Every colour drawn is at least 3:1 against the viewer's dark background and its light one
+    (the best-so-far line was black, invisible on the dark theme), and the series a plot shares
+    differ (min and median, Q and K were near twins)."""
+    dark, light = (13, 13, 13), (248, 248, 248)
+    used = {"traj " + k: c for k, (_, c) in TRAJECTORY_SERIES.items()}
+    used |= {"cost " + n: c for n, c, _ in recording.LOG_COST_SERIES}
+    used |= {f"gain {i}": c for i, c in enumerate(recording._GAIN_COLORS[:4])}
+    used |= {"best": recording.BEST_RGB, "grey": recording.GREY, "grid": recording._GRID_RGB}
+    used |= {f"ramp {i}": tuple(c) for i, c in enumerate(recording.cost_colors(np.logspace(0, 4, 9)))}
+    for name, colour in used.items():
+        assert min(_contrast(colour, dark), _contrast(colour, light)) >= 3.0, name
+    position = {TRAJECTORY_SERIES[k][1] for k in ("r", "x1")}
+    control = {TRAJECTORY_SERIES[k][1] for k in ("u", "u_demand")} | {recording.GREY}  # and the limits
+    assert len(position) == 2 and len(control) == 3
+    assert len({c for _, c, _ in recording.LOG_COST_SERIES}) == 3 and len(set(recording._GAIN_COLORS[:4])) == 4
 
 
 def test_job_document(tmp_path):

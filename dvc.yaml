@@ -16,6 +16,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/launch.py
+      - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
       - pipeline/locks.py
@@ -44,6 +46,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/launch.py
+      - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
       - pipeline/locks.py
@@ -74,6 +78,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/launch.py
+      - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
       - pipeline/locks.py
@@ -103,6 +109,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/launch.py
+      - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
       - pipeline/locks.py
@@ -132,6 +140,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/launch.py
+      - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
       - pipeline/locks.py
@@ -161,6 +171,8 @@ stages:
       - pipeline/config.py
       - pipeline/sweep.py
       - pipeline/job.py
+      - pipeline/launch.py
+      - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
       - pipeline/locks.py

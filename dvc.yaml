@@ -4,8 +4,15 @@
 # in seconds for trying DVC (`dvc exp run smoke -S smoke.duration=0.4`).
 # Heavy outs (the sweep folders) live in the DVC cache; the small final ones (tables, figures,
 # report, metrics) are committed to git (cache: false), so a fresh clone shows them.
+# The five sweep stages are frozen (frozen: true): their outs in dvc.lock are the sweeps of
+# 0.2.0 as last computed, before the recordings' format 3 and the jobs' timings_s (neither
+# changes a result: every table, figure and the report come out the same), and recomputing
+# them takes about 2 hours on this machine. `dvc status` does not compare a frozen stage's code
+# deps; `dvc repro` does not run it. To rebuild everything from scratch:
+#   dvc unfreeze grid disturbances fair robustness baselines && dvc repro
 stages:
   grid:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline run experiment=grid 'seed=${grid.seeds}' duration=${grid.duration}
       runner.on_conflict=replace
     deps:
@@ -36,6 +43,7 @@ stages:
       - outputs/grid:
           persist: true
   disturbances:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline run experiment=disturbances 'seed=${disturbances.seeds}' duration=${disturbances.duration}
       runner.on_conflict=replace
     deps:
@@ -68,6 +76,7 @@ stages:
       - outputs/disturbances:
           persist: true
   fair:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline run experiment=fair 'seed=${fair.seeds}' duration=${fair.duration}
       runner.on_conflict=replace
     deps:
@@ -99,6 +108,7 @@ stages:
       - outputs/fair:
           persist: true
   robustness:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline run experiment=robustness 'seed=${robustness.seeds}' duration=${robustness.duration}
       runner.on_conflict=replace
     deps:
@@ -130,6 +140,7 @@ stages:
       - outputs/robustness:
           persist: true
   baselines:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline run experiment=baselines 'seed=${baselines.seeds}' duration=${baselines.duration}
       runner.on_conflict=replace
     deps:

@@ -119,6 +119,7 @@ from datetime import timedelta
 from pathlib import Path
 from typing import Any, BinaryIO
 
+import numba
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -328,36 +329,41 @@ def thin_indices(t: np.ndarray, y: np.ndarray, tol: float | Sequence[float]) -> 
     if np.any(np.diff(t) <= 0):
         raise ValueError("t must be strictly increasing")
     finite = np.isfinite(y2).all(axis=1)
-    tl, cols, tl_tols = t.tolist(), [c.tolist() for c in y2.T], tols.tolist()
+    cols = np.ascontiguousarray(y2.T)
+    tols = np.ascontiguousarray(tols)
     if finite.all():
-        return _thin_run(tl, cols, tl_tols, 0, len(t))
+        return _thin_run(t, cols, tols, 0, len(t))
     keep = [np.flatnonzero(~finite)]
     edges = np.flatnonzero(np.diff(np.concatenate([[0], finite.astype(np.int8), [0]])))
     for start, stop in zip(edges[::2], edges[1::2], strict=True):
-        keep.append(_thin_run(tl, cols, tl_tols, int(start), int(stop)))
+        keep.append(_thin_run(t, cols, tols, int(start), int(stop)))
     return np.unique(np.concatenate(keep))
 
 
-def _thin_run(t: list[float], cols: list[list[float]], tols: list[float], start: int,
-              stop: int) -> np.ndarray:
-    """:func:`thin_indices` on the finite samples ``start:stop`` (lists: a Python loop over
-    floats is faster than numpy element access, about 50 ms for 8 000 samples of 7 signals)."""
-    keep = [start]
+@numba.njit(cache=True)
+def _thin_run(t: np.ndarray, cols: np.ndarray, tols: np.ndarray, start: int, stop: int) -> np.ndarray:
+    """:func:`thin_indices` on the finite samples ``start:stop`` of ``cols`` (k, n), compiled
+    (a job's trajectory took 0.2 s as a Python loop, about 5 % of a grid job's time)."""
+    k = cols.shape[0]
+    keep = np.empty(stop - start, dtype=np.int64)
+    keep[0] = start
+    n_kept = 1
+    lo = np.empty(k)
+    hi = np.empty(k)
     a = start
-    k = range(len(cols))
     while a < stop - 1:
         ta = t[a]
-        ya = [c[a] for c in cols]
-        lo = [-math.inf] * len(cols)
-        hi = [math.inf] * len(cols)
+        lo[:] = -np.inf
+        hi[:] = np.inf
         end = a + 1
         for i in range(a + 1, stop):
             dt = t[i] - ta
             valid = True  # does the segment a -> i pass within tol of every sample between?
             closed = False  # can no segment from a reach past i?
-            for j in k:
-                rise = cols[j][i] - ya[j]
-                if not lo[j] <= rise / dt <= hi[j]:
+            for j in range(k):
+                rise = cols[j, i] - cols[j, a]
+                slope = rise / dt
+                if not (lo[j] <= slope and slope <= hi[j]):
                     valid = False
                 lo[j] = max(lo[j], (rise - tols[j]) / dt)
                 hi[j] = min(hi[j], (rise + tols[j]) / dt)
@@ -366,9 +372,10 @@ def _thin_run(t: list[float], cols: list[list[float]], tols: list[float], start:
                 end = i
             if closed:
                 break
-        keep.append(end)
+        keep[n_kept] = end
+        n_kept += 1
         a = end
-    return np.asarray(keep, dtype=np.int64)
+    return keep[:n_kept].copy()
 
 
 def as_float32(values: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from . import isolation, limits
 from .io import StorageError, atomic_path, atomic_write_json, is_storage_error, storage_message
 from .locks import FolderLock
 from .objective import aggregate
-from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording
+from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording, thin_indices
 from .results import (ARTEFACT_FORMAT, ARTEFACTS, UnreadableArtefact, artefact_format, file_record,
                       is_up_to_date, load_result, migrate_artefacts, write_trajectory)
 from .stopwatch import Stopwatch
@@ -420,6 +420,7 @@ def _warm_kernels(scenario: eha.Scenario, controller: eha.SlidingModeController)
         mid = controller.bounds_array().mean(axis=1)
         eha.sse_batch(short, controller, mid[None, :])
         eha.simulate(short, controller, mid)
+        thin_indices(np.arange(3.0), np.zeros((3, 2)), 0.0)  # the recording's compiled thinning
     except Exception:  # noqa: BLE001 - the job itself will report it
         pass
 

@@ -21,6 +21,8 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator, Sequence
 
+import numpy as np
+
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.plugins import Plugins
 
@@ -44,6 +46,10 @@ def compile_kernels(plan: Plan) -> None:
              for job in plan.jobs if not job.up_to_date}
     for sampled in sorted(kinds):
         compile_eha(sampled=sampled)
+    if kinds:
+        from .recording import thin_indices
+
+        thin_indices(np.arange(3.0), np.zeros((3, 2)), 0.0)  # the recording's compiled thinning
 
 
 @contextlib.contextmanager

@@ -44,9 +44,9 @@ def test_a_grown_sweep_launches_only_its_new_job(tmp_path):
 
 
 def test_the_launcher_compiles_the_kernels_its_jobs_run(tmp_path):
-    # In a fresh process: after compile_kernels, the batch, trajectory and sampled-data kernels
-    # have their signatures (from numba's cache, warm in a test session), so a worker that
-    # runs a job finds them in the cache instead of compiling them again.
+    # In a fresh process: after compile_kernels, the batch, trajectory, sampled-data and
+    # recording kernels have their signatures (from numba's cache, warm in a test session), so
+    # a worker that runs a job finds them in the cache instead of compiling them again.
     code = """
 import dataclasses, json
 from pipeline import launch, sweep
@@ -54,10 +54,11 @@ from eha import simulator
 continuous = sweep.plan("run", ["-m", "seed=0,1", "name=continuous"])
 sampled = sweep.plan("run", ["-m", "seed=0,1", "controller.sample_time=0.001", "name=sampled"])
 launch.compile_kernels(dataclasses.replace(continuous, jobs=continuous.jobs + sampled.jobs))
+from pipeline import recording
 kernels = [simulator._sse_batch_continuous, simulator._sse_batch_sampled, simulator.integrate,
-           simulator.integrate_sampled, simulator._controls_at_samples]
+           simulator.integrate_sampled, simulator._controls_at_samples, recording._thin_run]
 print(json.dumps([len(k.signatures) for k in kernels]))
 """
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout.splitlines()[-1]) == [1, 1, 1, 1, 1]
+    assert json.loads(proc.stdout.splitlines()[-1]) == [1, 1, 1, 1, 1, 1]

@@ -99,9 +99,10 @@ def test_evaluate_gains_are_checked():
 
 def _write_result(job_dir: Path, digest: str, status: str = "ok", **extra) -> Path:
     job_dir.mkdir(parents=True, exist_ok=True)
-    from pipeline.results import JOB_FILES, REQUIRED_KEYS
+    from pipeline.results import ARTEFACT_FORMAT, JOB_FILES, REQUIRED_KEYS
 
-    data = {key: None for key in REQUIRED_KEYS} | {"config_hash": digest, "status": status} | extra
+    data = ({key: None for key in REQUIRED_KEYS}
+            | {"config_hash": digest, "status": status, "artefact_format": ARTEFACT_FORMAT} | extra)
     for name in JOB_FILES:
         (job_dir / name).write_bytes(b"x")
     path = job_dir / "result.json"

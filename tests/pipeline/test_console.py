@@ -258,7 +258,7 @@ t "python other.py "
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout.splitlines()
     assert "-F _eha_tune_completion python" in out[0] and "-F _eha_tune_completion eha-tune" in out[1]
-    assert out[2:] == ["run report", "algo=pso algo=psogsa", "controller. controller=",
+    assert out[2:] == ["run report record", "algo=pso algo=psogsa", "controller. controller=",
                        "budget=i15_t30 budget=i25_t50 budget=i5_t10", "--out", ""], out
     uninstall = run_cli(["run", "-sc", "uninstall=bash"], tmp_path)
     assert uninstall.returncode == 0 and "complete -r" in uninstall.stdout

@@ -26,7 +26,7 @@ SWEEP = ["-m", "algo=pso,gsa", "seed=0,1", "particles=3", "iterations=3", "durat
 N_JOBS = 4
 #: result.json keys that differ between two runs of the same job: when and how long it ran, and
 #: the artefacts' checksums (a recording carries its own id and times; the parquet is compared).
-VOLATILE = ("wall_time_s", "finished_at", "files")
+VOLATILE = ("wall_time_s", "timings_s", "finished_at", "files")
 
 
 def _free_port() -> int:

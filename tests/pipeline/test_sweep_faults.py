@@ -83,7 +83,7 @@ def test_corrupted_results_are_recomputed(tmp_path):
     assert "(1 up to date, skipped; 2 to run)" in again.stdout
     def untimed(text: str) -> dict:
         # a recording carries a random recording id, so its checksum differs between runs
-        return {k: v for k, v in json.loads(text).items() if k not in ("wall_time_s", "finished_at", "files")}
+        return {k: v for k, v in json.loads(text).items() if k not in ("wall_time_s", "timings_s", "finished_at", "files")}
 
     assert untimed((pso / "result.json").read_text()) == untimed(good)
     assert load_result(gsa / "result.json")["best_sse"] == gsa_sse  # recomputed, same value

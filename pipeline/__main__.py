@@ -34,7 +34,7 @@ from . import sweep  # noqa: E402
 from .config import register_schemas  # noqa: E402
 from .io import is_storage_error, storage_message  # noqa: E402
 from .isolation import LAUNCHER_HOST_ENV, LAUNCHER_PID_ENV, launcher_is_local  # noqa: E402
-from .launch import compile_kernels, planned_sweep  # noqa: E402
+from .launch import clean_up_to_date, compile_kernels, planned_sweep  # noqa: E402
 from .locks import FolderBusy, FolderLock  # noqa: E402
 from .progress import ProgressMonitor  # noqa: E402
 
@@ -185,6 +185,7 @@ def _launch(app, command: str, args: list[str]) -> int:
             print(f"error: {storage_message(exc, p.root)}", file=sys.stderr)
             return 1
         if p.multirun:
+            clean_up_to_date(p)
             compile_kernels(p)
         status = _launch_rounds(app, command, args, p)
     if status is not None:

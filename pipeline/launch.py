@@ -52,6 +52,22 @@ def compile_kernels(plan: Plan) -> None:
         thin_indices(np.arange(3.0), np.zeros((3, 2)), 0.0)  # the recording's compiled thinning
 
 
+def clean_up_to_date(plan: Plan) -> None:
+    """Remove the stale temporary files of a killed write from the folders of the plan's
+    up-to-date jobs, which are not launched (a launched job removes its own); a folder whose
+    job lock another process holds is left alone."""
+    from .job import clean_stale_temps
+    from .locks import FolderBusy, FolderLock
+
+    for job in plan.jobs:
+        if job.up_to_date and any(job.job_dir.glob(".*.tmp")):
+            try:
+                with FolderLock(job.job_dir, "job"):
+                    clean_stale_temps(job.job_dir)
+            except (FolderBusy, OSError):
+                continue
+
+
 @contextlib.contextmanager
 def planned_sweep(plan: Plan) -> Iterator[None]:
     """Within the block, Hydra's :class:`BasicSweeper` launches only ``plan``'s pending jobs

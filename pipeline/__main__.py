@@ -34,7 +34,7 @@ from . import sweep  # noqa: E402
 from .config import register_schemas  # noqa: E402
 from .io import is_storage_error, storage_message  # noqa: E402
 from .isolation import LAUNCHER_HOST_ENV, LAUNCHER_PID_ENV, launcher_is_local  # noqa: E402
-from .launch import clean_up_to_date, compile_kernels, planned_sweep  # noqa: E402
+from .launch import clean_stale, compile_kernels, planned_sweep  # noqa: E402
 from .locks import FolderBusy, FolderLock  # noqa: E402
 from .progress import ProgressMonitor  # noqa: E402
 
@@ -79,6 +79,9 @@ register_schemas()
 # it runs as __main__ (python -m pipeline); imported by the eha-tune script, it would look for
 # a python package named conf.
 CONF_DIR = sweep.CONF_DIR
+#: How long a stopped sweep waits, in all, for its killed jobs' children to let go of their folders
+#: before it removes the temporary files their writes left (a child dies with its worker).
+STOPPED_JOBS_WAIT_S = 5.0
 
 
 class SweepStop(KeyboardInterrupt):
@@ -185,7 +188,7 @@ def _launch(app, command: str, args: list[str]) -> int:
             print(f"error: {storage_message(exc, p.root)}", file=sys.stderr)
             return 1
         if p.multirun:
-            clean_up_to_date(p)
+            clean_stale(p, up_to_date_only=True)
             compile_kernels(p)
         status = _launch_rounds(app, command, args, p)
     if status is not None:
@@ -213,11 +216,13 @@ def _launch_rounds(app, command: str, args: list[str], p: sweep.Plan) -> int | N
                     _run_app(app, command, args)
                 return None
             except SweepStop as exc:
+                clean_stale(p, up_to_date_only=False, wait=STOPPED_JOBS_WAIT_S)
                 why = getattr(monitor, "stop_reason", None) or str(exc)
                 print(f"error: sweep stopped: {why}; finished jobs are kept: free space or fix the "
                       f"folder, then rerun the same command to resume", file=sys.stderr, flush=True)
                 return 1
             except KeyboardInterrupt:
+                clean_stale(p, up_to_date_only=False, wait=STOPPED_JOBS_WAIT_S)
                 done = sum(_done(job) for job in p.jobs)
                 print(f"\ninterrupted: {done} of {len(p.jobs)} jobs are finished and kept; rerun the "
                       f"same command to resume", file=sys.stderr, flush=True)

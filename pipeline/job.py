@@ -7,6 +7,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,7 @@ from . import isolation, limits
 from .io import StorageError, atomic_path, atomic_write_json, is_storage_error, storage_message
 from .locks import FolderLock
 from .objective import aggregate
-from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording, thin_indices
+from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording, compile_thinning
 from .results import (ARTEFACT_FORMAT, ARTEFACTS, UnreadableArtefact, artefact_format, file_record,
                       is_up_to_date, load_result, migrate_artefacts, write_trajectory)
 from .stopwatch import Stopwatch
@@ -364,7 +365,7 @@ def _compute(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Scenario
     if earlier:
         result["attempt_errors"] = list(earlier)
     try:
-        result |= _tune(cfg, scenario, controller, job_dir, progress, clock)
+        result |= _tune(cfg, scenario, controller, job_dir, progress, clock, result)
         with clock.section("validation"):
             result = _add_validation(result, cfg, scenario, controller)
         with clock.section("checksums"):
@@ -420,7 +421,7 @@ def _warm_kernels(scenario: eha.Scenario, controller: eha.SlidingModeController)
         mid = controller.bounds_array().mean(axis=1)
         eha.sse_batch(short, controller, mid[None, :])
         eha.simulate(short, controller, mid)
-        thin_indices(np.arange(3.0), np.zeros((3, 2)), 0.0)  # the recording's compiled thinning
+        compile_thinning()
     except Exception:  # noqa: BLE001 - the job itself will report it
         pass
 
@@ -442,7 +443,7 @@ def _watch_launcher() -> None:
 
 
 def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController,
-          job_dir: Path, done: _Progress, clock: Stopwatch) -> dict[str, Any]:
+          job_dir: Path, done: _Progress, clock: Stopwatch, base: Mapping[str, Any]) -> dict[str, Any]:
     algo, iterations = cfg.algo.name, int(cfg.iterations)
     options = algo_options(cfg)
     if cfg.objective == "nominal":
@@ -463,10 +464,9 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
             return cost
 
     # the job's identity inside its recording (its document and properties)
-    identity = {"name": job_dir.name, "controller": controller.name, "algo": algo, "variant": cfg.algo.variant,
-                "particles": int(cfg.particles), "iterations": iterations, "disturbance": float(cfg.disturbance),
-                "seed": int(cfg.seed), "version": eha.__version__, "config_hash": config_hash(cfg),
-                "config": job_config(cfg)}
+    identity = {"name": job_dir.name} | {key: base[key] for key in (
+        "controller", "algo", "variant", "particles", "iterations", "disturbance", "seed", "version",
+        "config_hash", "config")}
     with clock.section("recording"):
         recorder = JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name,
                                gain_names=controller.gain_names, bounds=controller.bounds_array(), job=identity,

@@ -3,7 +3,8 @@ pipeline's planner already knows.
 
 :func:`compile_kernels` compiles (or loads) the simulator's kernels in the launching process
 before any worker starts, so that the workers load numba's cache instead of all compiling the
-same kernels at once on a fresh install.
+same kernels at once on a fresh install. :func:`clean_stale` removes what killed writes left
+in the jobs' folders that no job of the launch will clean up.
 
 Before a sweep starts, :func:`pipeline.sweep.plan` has composed and validated every job and
 found which are up to date. Hydra's basic sweeper would then compose every job once more, one
@@ -19,9 +20,9 @@ whether it is up to date).
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Iterator, Sequence
 
-import numpy as np
 
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.plugins import Plugins
@@ -47,22 +48,28 @@ def compile_kernels(plan: Plan) -> None:
     for sampled in sorted(kinds):
         compile_eha(sampled=sampled)
     if kinds:
-        from .recording import thin_indices
+        from .recording import compile_thinning
 
-        thin_indices(np.arange(3.0), np.zeros((3, 2)), 0.0)  # the recording's compiled thinning
+        compile_thinning()
 
 
-def clean_up_to_date(plan: Plan) -> None:
-    """Remove the stale temporary files of a killed write from the folders of the plan's
-    up-to-date jobs, which are not launched (a launched job removes its own); a folder whose
-    job lock another process holds is left alone."""
+def clean_stale(plan: Plan, *, up_to_date_only: bool, wait: float = 0.0) -> None:
+    """Remove the stale temporary files of a killed write from the folders of the plan's jobs.
+
+    Before a launch, only the up-to-date jobs' folders need it (``up_to_date_only``): they are
+    not launched, and a launched job removes its own. After a launch that was stopped (a full
+    disk, Ctrl-C), every job's: a job killed mid-write with the sweep leaves its temporary files
+    behind. A folder is cleaned under its job lock; one whose lock is still held after
+    ``wait`` seconds in all (a killed job's child not yet gone) is left alone.
+    """
     from .job import clean_stale_temps
     from .locks import FolderBusy, FolderLock
 
+    deadline = time.monotonic() + wait
     for job in plan.jobs:
-        if job.up_to_date and any(job.job_dir.glob(".*.tmp")):
+        if (job.up_to_date or not up_to_date_only) and any(job.job_dir.glob(".*.tmp")):
             try:
-                with FolderLock(job.job_dir, "job"):
+                with FolderLock(job.job_dir, "job", wait=max(0.0, deadline - time.monotonic())):
                     clean_stale_temps(job.job_dir)
             except (FolderBusy, OSError):
                 continue

@@ -378,6 +378,12 @@ def _thin_run(t: np.ndarray, cols: np.ndarray, tols: np.ndarray, start: int, sto
     return keep[:n_kept].copy()
 
 
+def compile_thinning() -> None:
+    """Compile (or load from numba's cache) the trajectory thinning, so that a forked job
+    child or a sweep's workers find it ready."""
+    thin_indices(np.arange(3.0), np.zeros((3, 2)), 0.0)
+
+
 def as_float32(values: np.ndarray) -> np.ndarray:
     """``values`` rounded to float32 (as ``trajectory.parquet`` stores a signal), as float64;
     unchanged if a finite value does not fit a float32."""

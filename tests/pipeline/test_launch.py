@@ -9,7 +9,7 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from pipeline.launch import _hydras_basic_sweeper, planned_sweep
+from pipeline.launch import _hydras_basic_sweeper, clean_stale, planned_sweep
 from pipeline.sweep import Plan, PlannedJob
 from test_cli import run_cli
 
@@ -30,6 +30,37 @@ def test_the_sweeper_gets_the_pending_jobs_and_composes_nothing_within_the_block
     sweeper.batch_index = 0
     assert sweeper.get_job_batch() == [["seed=0"], ["seed=1"], ["seed=2"]]
     assert type(sweeper).validate_batch_is_legal.__name__ == "validate_batch_is_legal"
+
+
+def _temps(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.glob(".*.tmp"))
+
+
+def test_stale_temporary_files_are_removed_from_folders_no_job_holds(tmp_path):
+    done, stopped, running = (tmp_path / name for name in ("done", "stopped", "running"))
+    for folder in (done, stopped, running):
+        folder.mkdir()
+        (folder / ".recording.rrd.abc123.tmp").write_bytes(b"half a recording")
+        (folder / "result.json").write_text("{}")
+    plan = Plan("run", True, (PlannedJob(("seed=0",), done, "h", True),
+                              PlannedJob(("seed=1",), stopped, "h", False),
+                              PlannedJob(("seed=2",), running, "h", False)), tmp_path)
+    clean_stale(plan, up_to_date_only=True)  # before a launch: the launched jobs clean their own
+    assert _temps(done) == [] and _temps(stopped) == _temps(running) == [".recording.rrd.abc123.tmp"]
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from pipeline.locks import FolderLock; "
+        f"lock = FolderLock({str(running)!r}, 'job').acquire(); print('held', flush=True); time.sleep(30)")],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        clean_stale(plan, up_to_date_only=False, wait=0.2)  # after a stopped launch: every job's
+        assert _temps(stopped) == [] and _temps(running) == [".recording.rrd.abc123.tmp"]
+    finally:
+        holder.kill()
+        holder.wait()
+    clean_stale(plan, up_to_date_only=False, wait=0.2)
+    assert _temps(running) == []
+    assert all((folder / "result.json").exists() for folder in (done, stopped, running))
 
 
 def test_a_grown_sweep_launches_only_its_new_job(tmp_path):

@@ -45,6 +45,23 @@ C41, C42, C43 = -0.1073529058151375, -0.9594562251023355e1, -0.2047028614809616e
 C51, C52, C53, C54 = 0.7496443313967647e1, -0.1024680431464352e2, -0.3399990352819905e2, 0.1170890893206160e2
 C61, C62, C63, C64, C65 = (0.8083246795921522e1, -0.7981132988064893e1, -0.3152159432874371e2,
                            0.1631930543123136e2, -0.6058818238834054e1)
+# The same by stage, for the loop over the stages: row s holds stage s + 1's c, d, a_sj and
+# c_sj (as _G, C being the times). The last stage adds k5 to stage 5's state (no a row).
+N_STAGES, N_INNER = 6, 4
+_C = np.array([0.0, C2, C3, C4, 1.0, 1.0])
+_D = np.array([D1, D2, D3, D4, 0.0, 0.0])
+_A = np.array([[0.0, 0.0, 0.0, 0.0, 0.0],
+               [A21, 0.0, 0.0, 0.0, 0.0],
+               [A31, A32, 0.0, 0.0, 0.0],
+               [A41, A42, A43, 0.0, 0.0],
+               [A51, A52, A53, A54, 0.0],
+               [0.0, 0.0, 0.0, 0.0, 0.0]])
+_G = np.array([[0.0, 0.0, 0.0, 0.0, 0.0],
+               [C21, 0.0, 0.0, 0.0, 0.0],
+               [C31, C32, 0.0, 0.0, 0.0],
+               [C41, C42, C43, 0.0, 0.0],
+               [C51, C52, C53, C54, 0.0],
+               [C61, C62, C63, C64, C65]])
 
 # Step size control: growth and shrink limits per step, safety factor, first step and the
 # first step after a breakpoint, s.
@@ -141,26 +158,16 @@ def _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp
 
 
 @kernel(inline="always")
-def _stage(y_stage, t_stage, c, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, f_stage, margin,
-           c_min):
-    """Right-hand side at an inner stage; returns the smaller of ``margin`` and the stage's
-    margin to the held branches' switching points, with the stage's fraction of the step."""
-    r, r1, r2, r3, F = inputs_at(t_stage, ref, base_load, lp)
-    u_d, S = closed_loop_rhs_at_inputs(y_stage, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage,
-                                          layer, valve)
-    stage_margin = _margin(S, u_d, ctrl[2], u_max, layer, valve)
-    if stage_margin < margin:
-        return stage_margin, c
-    return margin, c_min
-
-
-@kernel(inline="always")
 def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve,
                 rtol, atol, w, piv, k, y_new):
     """One RODAS step of size h from (t, y) on the held branches, into ``y_new``.
 
     ``r_end`` is the reference (r, r', r'', r''') and the load for the last stages, at t + h or just below
     a breakpoint; ``k`` is an (8, n) work array.
+
+    The stages after the first run in one loop over the tableau, so that the closed loop is
+    inlined once for all of them rather than once per stage (compile time); every sum keeps
+    the order of its terms, so the arithmetic is that of the stages written out.
 
     Returns
     -------
@@ -170,7 +177,7 @@ def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref, base_load,
         The smallest margin of the inner stages to a switching point, and that stage's c.
     """
     n = y.shape[0]
-    k1, k2, k3, k4, k5, err, y_stage, f_stage = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7]
+    y_stage, f_stage = k[6], k[7]
     inv_gh = 1.0 / (GAMMA * h)
     for i in range(n):
         for j in range(n):
@@ -180,50 +187,46 @@ def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref, base_load,
         return math.inf, math.inf, 1.0
     margin, c_min = math.inf, 1.0
 
+    k1 = k[0]
     for i in range(n):
         k1[i] = f0[i] + h * D1 * ft[i]
     _lu_solve(w, piv, k1)
 
-    for i in range(n):
-        y_stage[i] = y[i] + A21 * k1[i]
-    margin, c_min = _stage(y_stage, t + C2 * h, C2, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
-                           valve, f_stage, margin, c_min)
-    for i in range(n):
-        k2[i] = f_stage[i] + h * D2 * ft[i] + C21 * k1[i] / h
-    _lu_solve(w, piv, k2)
+    for s in range(1, N_STAGES):
+        # stages 2-4 are at t + c h and checked against the switching points; stages 5 and 6
+        # share the time t + h (and the reference there) and build the solution
+        inner = s < N_INNER
+        y_s = y_stage if inner else y_new
+        if s < N_STAGES - 1:
+            for i in range(n):
+                acc = y[i]
+                for j in range(s):
+                    acc += _A[s, j] * k[j, i]
+                y_s[i] = acc
+        else:
+            for i in range(n):
+                y_s[i] += k[s - 1, i]
+        if inner:
+            r, r1, r2, r3, F = inputs_at(t + _C[s] * h, ref, base_load, lp)
+        else:
+            r, r1, r2, r3, F = r_end
+        u_d, S = closed_loop_rhs_at_inputs(y_s, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage, layer, valve)
+        if inner:
+            stage_margin = _margin(S, u_d, ctrl[2], u_max, layer, valve)
+            if stage_margin < margin:
+                margin, c_min = stage_margin, _C[s]
+        k_s = k[s]
+        for i in range(n):
+            acc = _G[s, 0] * k[0, i]
+            for j in range(1, s):
+                acc += _G[s, j] * k[j, i]
+            if inner:
+                k_s[i] = f_stage[i] + h * _D[s] * ft[i] + acc / h
+            else:
+                k_s[i] = f_stage[i] + acc / h
+        _lu_solve(w, piv, k_s)
 
-    for i in range(n):
-        y_stage[i] = y[i] + A31 * k1[i] + A32 * k2[i]
-    margin, c_min = _stage(y_stage, t + C3 * h, C3, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
-                           valve, f_stage, margin, c_min)
-    for i in range(n):
-        k3[i] = f_stage[i] + h * D3 * ft[i] + (C31 * k1[i] + C32 * k2[i]) / h
-    _lu_solve(w, piv, k3)
-
-    for i in range(n):
-        y_stage[i] = y[i] + A41 * k1[i] + A42 * k2[i] + A43 * k3[i]
-    margin, c_min = _stage(y_stage, t + C4 * h, C4, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
-                           valve, f_stage, margin, c_min)
-    for i in range(n):
-        k4[i] = f_stage[i] + h * D4 * ft[i] + (C41 * k1[i] + C42 * k2[i] + C43 * k3[i]) / h
-    _lu_solve(w, piv, k4)
-
-    # stages 5 and 6 share the time t + h (and the reference there)
-    r, r1, r2, r3, F = r_end
-    for i in range(n):
-        y_new[i] = y[i] + A51 * k1[i] + A52 * k2[i] + A53 * k3[i] + A54 * k4[i]
-    closed_loop_rhs_at_inputs(y_new, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage, layer, valve)
-    for i in range(n):
-        k5[i] = f_stage[i] + (C51 * k1[i] + C52 * k2[i] + C53 * k3[i] + C54 * k4[i]) / h
-    _lu_solve(w, piv, k5)
-
-    for i in range(n):
-        y_new[i] += k5[i]
-    closed_loop_rhs_at_inputs(y_new, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage, layer, valve)
-    for i in range(n):
-        err[i] = f_stage[i] + (C61 * k1[i] + C62 * k2[i] + C63 * k3[i] + C64 * k4[i] + C65 * k5[i]) / h
-    _lu_solve(w, piv, err)
-
+    err = k[N_STAGES - 1]
     norm = 0.0
     for i in range(n):
         y_new[i] += err[i]  # stiffly accurate: the embedded error is the last correction
@@ -295,8 +298,12 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
     work = np.empty((8, n))
 
     t = 0.0
-    r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)  # the reference at t, where f0 was taken
-    u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0)
+    r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)  # the reference at t, where f0 is taken
+    u_demand = S = 0.0
+    # f0 (with u_demand and S) is to be evaluated at (t, y): at the start, at a segment's start
+    # and on new branches. One evaluation site for all of them (and one Jacobian's) keeps the
+    # compiled kernel small: every site inlines the whole closed loop.
+    refresh = True
     if store:
         for i in range(n):
             samples_out[0, i] = y[i]
@@ -317,23 +324,34 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
 
     while t < duration and next_sample < n_samples:
         t_stop = min(breakpoints[segment] if segment < n_bp else duration, duration)
-        # the branches held for this step: the ones the state is on or, when the last step
-        # ended just before a switching point, the ones past it; f0 is their right-hand side
+        # the branches held for this step: the ones the state is on (chosen once f0 is known)
+        # or, when the last step ended just before a switching point, the ones past it; f0 is
+        # their right-hand side
         if pending:
             layer, valve = next_layer, next_valve
-            u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0,
-                                                       layer, valve)
+            refresh = True
         else:
-            layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
+            layer = valve = FREE
+        choose = not pending
         pending = False
-        margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
-        _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, jac, ft,
-                      f1)
+        linearize = True
         secants = 0
         shortened = False
         aimed = False  # this attempt's length aims just before a switching point
         h_wanted = 0.0  # the step the error control accepted before it was aimed
         while True:
+            if linearize:
+                if refresh:
+                    u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0,
+                                                               layer, valve)
+                    refresh = False
+                if choose:
+                    layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
+                    choose = False
+                margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
+                _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve,
+                          jac, ft, f1)
+                linearize = False
             last = t + h >= t_stop - 1e-12 * max(1.0, t_stop)
             if last:
                 h = t_stop - t
@@ -382,11 +400,8 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                     layer = branch_of(S_end, phi)
                 if limiter_margin(u_end, u_max, valve) <= 0.0:
                     valve = branch_of(u_end, u_max)
-            u0, S0 = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0,
-                                                  layer, valve)
-            margin_start = _margin(S0, u0, phi, u_max, layer, valve)
-            _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve, jac, ft,
-                      f1)
+            # the same start on the new branches: f0 and the Jacobian again
+            refresh = linearize = True
 
         if abs(y_new[0]) > position_limit:
             return math.inf, DIVERGED, n_steps
@@ -441,7 +456,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
             segment += 1
             # the next segment starts from the derivative with the new edge's jerk, and small
             r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)
-            u_demand, S = closed_loop_rhs_at_inputs(y, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f0)
+            refresh = True
             h = min(h, H_RESTART)
             have_prev = False
 

@@ -7,9 +7,12 @@
 # The five sweep stages are frozen (frozen: true): their outs in dvc.lock are the sweeps of
 # 0.2.0 as last computed, before the recordings' format 3 and the jobs' timings_s (neither
 # changes a result: every table, figure and the report come out the same), and recomputing
-# them takes about 2 hours on this machine. `dvc status` does not compare a frozen stage's code
-# deps; `dvc repro` does not run it. To rebuild everything from scratch:
-#   dvc unfreeze grid disturbances fair robustness baselines && dvc repro
+# them takes about 2 hours on this machine. tables, figures and report, made from those sweeps,
+# are frozen with them: their inputs are in the cache of the machine that ran the sweeps, not in
+# a clone, and a stage whose input is missing stops even `dvc repro --dry` (treeverse/dvc#9021).
+# `dvc status` does not compare a frozen stage's code deps; `dvc repro` does not run it. To
+# rebuild everything from scratch (or after `dvc pull` from a remote that has the sweeps):
+#   dvc unfreeze grid disturbances fair robustness baselines tables figures report && dvc repro
 stages:
   grid:
     frozen: true  # see the note above `stages:`
@@ -211,6 +214,7 @@ stages:
       - outputs/smoke/metrics.json:
           cache: false
   tables:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline tables outputs/grid --out outputs/tables --metrics outputs/metrics.json
     deps:
       - pipeline/tables.py
@@ -224,6 +228,7 @@ stages:
       - outputs/metrics.json:
           cache: false
   figures:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline figures outputs/grid --out outputs/figures
     deps:
       - pipeline/figures.py
@@ -234,6 +239,7 @@ stages:
       - outputs/figures:
           cache: false
   report:
+    frozen: true  # see the note above `stages:`
     cmd: python -m pipeline report outputs/grid outputs/disturbances --fair outputs/fair --robustness
       outputs/robustness --baselines outputs/baselines --out outputs/report
     deps:

@@ -67,10 +67,10 @@ def test_a_fresh_clone_shows_metrics_plots_tables_and_report(clone):
             assert set(change.get("changed deps", {})) <= set(HEAVY), (stage, change)
     assert missing and missing <= set(HEAVY)
 
-    # --allow-missing: a plain --dry stops at the first stage whose upstream output is not
-    # there (DVC's own limitation, treeverse/dvc#9021); this is the dry run of a fresh clone
-    dry = _dvc(["repro", "--dry", "--allow-missing"], clone)
-    assert dry.returncode == 0, dry.stderr
+    # the stages whose inputs a clone lacks are frozen (dvc.yaml): a plain dry run goes through
+    dry = _dvc(["repro", "--dry"], clone)
+    assert dry.returncode == 0, dry.stdout + dry.stderr
+    assert "failed to reproduce" not in dry.stdout + dry.stderr
 
 
 @pytest.mark.slow

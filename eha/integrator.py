@@ -196,40 +196,43 @@ def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref, base_load,
         # stages 2-4 are at t + c h and checked against the switching points; stages 5 and 6
         # share the time t + h (and the reference there) and build the solution
         inner = s < N_INNER
-        y_s = y_stage if inner else y_new
         if s < N_STAGES - 1:
             for i in range(n):
                 acc = y[i]
                 for j in range(s):
                     acc += _A[s, j] * k[j, i]
-                y_s[i] = acc
+                y_stage[i] = acc
         else:
             for i in range(n):
-                y_s[i] += k[s - 1, i]
+                y_stage[i] += k[s - 1, i]
         if inner:
             r, r1, r2, r3, F = inputs_at(t + _C[s] * h, ref, base_load, lp)
         else:
             r, r1, r2, r3, F = r_end
-        u_d, S = closed_loop_rhs_at_inputs(y_s, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage, layer, valve)
+        u_d, S = closed_loop_rhs_at_inputs(y_stage, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage,
+                                              layer, valve)
         if inner:
             stage_margin = _margin(S, u_d, ctrl[2], u_max, layer, valve)
             if stage_margin < margin:
                 margin, c_min = stage_margin, _C[s]
-        k_s = k[s]
-        for i in range(n):
-            acc = _G[s, 0] * k[0, i]
-            for j in range(1, s):
-                acc += _G[s, j] * k[j, i]
-            if inner:
-                k_s[i] = f_stage[i] + h * _D[s] * ft[i] + acc / h
-            else:
-                k_s[i] = f_stage[i] + acc / h
-        _lu_solve(w, piv, k_s)
+            hd = h * _D[s]
+            for i in range(n):
+                acc = _G[s, 0] * k[0, i]
+                for j in range(1, s):
+                    acc += _G[s, j] * k[j, i]
+                k[s, i] = f_stage[i] + hd * ft[i] + acc / h
+        else:
+            for i in range(n):
+                acc = _G[s, 0] * k[0, i]
+                for j in range(1, s):
+                    acc += _G[s, j] * k[j, i]
+                k[s, i] = f_stage[i] + acc / h
+        _lu_solve(w, piv, k[s])
 
     err = k[N_STAGES - 1]
     norm = 0.0
     for i in range(n):
-        y_new[i] += err[i]  # stiffly accurate: the embedded error is the last correction
+        y_new[i] = y_stage[i] + err[i]  # stiffly accurate: the embedded error is the last correction
         if not math.isfinite(y_new[i]):
             return math.inf, margin, c_min
         scale = atol[i] + rtol * max(abs(y[i]), abs(y_new[i]))

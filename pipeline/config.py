@@ -8,6 +8,7 @@ any of its jobs starts.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -18,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING, DictConfig, ListConfig, OmegaConf
+from omegaconf import MISSING, Container, DictConfig, ListConfig, Node, OmegaConf, ValueNode
 
 import eha
 from eha.optim import ALGORITHMS, VARIANTS, default_options, min_particles
@@ -273,13 +274,21 @@ def algo_options(cfg: DictConfig) -> dict[str, float]:
 _FOLDER_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9._=+-]*")
 
 
+@functools.cache
+def _type_hints(schema: type) -> dict[str, Any]:
+    """``typing.get_type_hints`` of a schema, evaluated once: the annotations are strings
+    (``from __future__ import annotations``), and evaluating them for every node of every job
+    was a third of the planner's validation of a job."""
+    return typing.get_type_hints(schema)
+
+
 def unknown_keys(node: Any, schema: type = PipelineConf, prefix: str = "") -> list[str]:
     """Keys of a composed config that its schema does not declare (added with ``+key=...``).
 
     Dict-valued fields (bounds, spread, options) take any key; their entries are checked
     where they are used.
     """
-    hints = typing.get_type_hints(schema)
+    hints = _type_hints(schema)
     out = []
     for key in node.keys():
         key = str(key)
@@ -288,6 +297,9 @@ def unknown_keys(node: Any, schema: type = PipelineConf, prefix: str = "") -> li
         if key not in hints:
             out.append(f"{prefix}{key}")
             continue
+        child = node._get_node(key)
+        if isinstance(child, ValueNode) and not (child._is_missing() or child._is_interpolation()):
+            continue  # a plain value: no keys below it, and reading it cannot fail
         value, hint = node[key], hints[key]
         inner = [a for a in typing.get_args(hint) if a is not type(None)]
         target = inner[0] if typing.get_origin(hint) is typing.Union and len(inner) == 1 else hint
@@ -305,12 +317,12 @@ def unknown_keys(node: Any, schema: type = PipelineConf, prefix: str = "") -> li
 def _valid_keys_of(path: str) -> list[str]:
     schema: Any = PipelineConf
     for part in [p for p in path.split(".")[:-1] if p]:
-        hint = typing.get_type_hints(schema).get(part.split("[")[0])
+        hint = _type_hints(schema).get(part.split("[")[0])
         args = [a for a in typing.get_args(hint) if a is not type(None)] if hint else []
         schema = next((a for a in [hint, *args] if dataclasses.is_dataclass(a)), None)
         if schema is None:
             return []
-    return sorted(typing.get_type_hints(schema))
+    return sorted(_type_hints(schema))
 
 
 def validate(cfg: DictConfig, *, command: str = "run") -> None:
@@ -399,6 +411,25 @@ _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_f
             ("solver", "sampled_rtol"): 1e-6, ("plant", "valve_flow"): "paper"}
 
 
+#: Top-level keys that do not change a job's result: never part of :func:`job_config`.
+_BOOKKEEPING = ("force", "gains", "name", "experiment", "budget", "validation", "runner")
+
+
+def _resolved(cfg: DictConfig, key: str) -> Any:
+    """``OmegaConf.to_container(cfg, resolve=True)[key]``, without converting the other keys.
+
+    The same steps as OmegaConf's own ``to_container`` takes for each key (its child node,
+    dereferenced, then converted whole if it is a container), so a MISSING value stays
+    ``"???"`` and interpolations resolve against the whole config, as they do there.
+    """
+    node = cfg._get_node(key)
+    assert isinstance(node, Node)
+    node = node._dereference_node()
+    if isinstance(node, Container):
+        return OmegaConf.to_container(node, resolve=True)
+    return node._value()
+
+
 def job_config(cfg: DictConfig) -> dict[str, Any]:
     """The resolved config that determines a job's result (no hydra, no bookkeeping keys).
 
@@ -406,12 +437,13 @@ def job_config(cfg: DictConfig) -> dict[str, Any]:
     assumption axes at the values that reproduce the paper-literal runs: the nominal
     objective (then ``ensemble`` and ``cvar_level`` are unused), a constant load, continuous
     control, exact load knowledge.
+
+    The bookkeeping keys and ``hydra`` are never converted at all: converting key by key
+    costs about a quarter of a masked copy of the config converted whole (2 ms instead of
+    7 ms, which a sweep's planner pays for every job), for the same dict.
     """
-    container = OmegaConf.to_container(
-        OmegaConf.masked_copy(cfg, [k for k in cfg.keys() if k != "hydra"]), resolve=True)
-    assert isinstance(container, dict)
-    for key in ("force", "gains", "name", "experiment", "budget", "validation", "runner"):
-        container.pop(key, None)
+    container = {str(key): _resolved(cfg, str(key)) for key in cfg.keys()
+                 if key != "hydra" and key not in _BOOKKEEPING}
     if container.get("objective") == "nominal":
         for key in ("objective", "ensemble", "cvar_level"):
             container.pop(key, None)
@@ -426,7 +458,16 @@ def job_config(cfg: DictConfig) -> dict[str, Any]:
     return container
 
 
+def hash_job_config(config: dict[str, Any]) -> str:
+    """SHA-256 of a :func:`job_config` dict plus the package version: equal hashes, equal results.
+
+    For a caller that has the job config already (the planner keeps it for each job), so that
+    it is not computed a second time for the hash.
+    """
+    payload = json.dumps({"config": config, "version": eha.__version__}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()
+
+
 def config_hash(cfg: DictConfig) -> str:
     """SHA-256 of :func:`job_config` plus the package version: equal hashes, equal results."""
-    payload = json.dumps({"config": job_config(cfg), "version": eha.__version__}, sort_keys=True)
-    return hashlib.sha256(payload.encode()).hexdigest()
+    return hash_job_config(job_config(cfg))

@@ -6,6 +6,7 @@ job's folder and config hash up front gives the skip count and the progress of a
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import importlib.util
 import json
@@ -14,18 +15,20 @@ import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from hydra import compose, initialize_config_dir
+from hydra._internal.config_loader_impl import ConfigLoaderImpl, get_overrides_dirname
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override, OverrideType
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf, ValueNode, open_dict, read_write
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from . import limits
-from .config import config_hash, job_config, register_schemas, validate
+from .config import hash_job_config, job_config, register_schemas, validate
 from .io import atomic_write_text
 from .results import is_up_to_date, load_result
 
@@ -74,29 +77,133 @@ def _compose(config_name: str, overrides: list[str]):
     return compose(config_name, overrides=overrides, return_hydra_config=True)
 
 
-def _is_value_override(override: Override) -> bool:
-    """A plain ``key=value`` of a config value (not a group choice, addition or deletion)."""
-    key = override.get_key_element()
-    return (override.type == OverrideType.CHANGE and override.package is None
-            and "/" not in key and not (CONF_DIR / key).is_dir())
+#: What the planner reads of a job's ``hydra`` node: its folder (``run``, ``sweep``, and what
+#: their interpolations may name, ``job`` and ``runtime``), the launcher's workers and the mode.
+#: The rest (logging, help, callbacks, the sweeper: about half of a config's nodes) is left
+#: out of each job's copy.
+PLANNED_HYDRA_KEYS = ("run", "sweep", "launcher", "mode", "job", "runtime")
 
 
-def _compose_cached(config_name: str, overrides: list[str], cache: dict) -> Any:
-    """:func:`_compose`, sharing one composition between jobs that differ only in values.
+def _is_conf_group(key: str) -> bool:
+    """Whether a key names a config group of conf/ (the planner's test; a worker asks Hydra's
+    config repository, :class:`pipeline.launch.SweepConfigLoader`)."""
+    return "/" in key or (CONF_DIR / key).is_dir()
 
-    Jobs of a sweep mostly differ in values (particles, iterations, seed); composing the group
-    choices once and setting the values on a copy gives the same config at a fraction of the
-    cost of Hydra's compose (about 0.1 s) per job.
+
+def _is_value_override(override: Override, is_group: Callable[[str], bool] = _is_conf_group) -> bool:
+    """A plain ``key=value`` of a config value (not a group choice, addition, deletion or
+    sweep, and not of Hydra's own config, which is the same for every job of a sweep)."""
+    return (override.type == OverrideType.CHANGE and override.package is None and not override.is_hydra_override()
+            and not override.is_sweep_override() and not is_group(override.get_key_element()))
+
+
+def _related(a: str, b: str) -> bool:
+    """Whether two config keys are the same or one holds the other."""
+    return a == b or a.startswith(f"{b}.") or b.startswith(f"{a}.")
+
+
+def split_overrides(parsed: list[Override], is_group: Callable[[str], bool] = _is_conf_group,
+                    ) -> tuple[list[Override], list[Override]]:
+    """A job's overrides as ``(composed, values)``: those Hydra has to compose, and the plain
+    values that can be set on a copy of that composition instead, with the same result.
+
+    Hydra composes the group choices first and then applies the other overrides in their
+    order; a value is set after all of them instead, so a value on the key of an addition or
+    deletion (``+key=...``, ``~key``) stays with the composed ones, in its place.
+
+    Parameters
+    ----------
+    parsed
+        The job's overrides, parsed by Hydra's override parser.
+    is_group
+        Whether a key names a config group (its override is a choice, composed by Hydra).
     """
-    parsed = OverridesParser.create().parse_overrides(overrides)
-    groups = tuple(o.input_line for o in parsed if not _is_value_override(o))
-    if groups not in cache:
-        cache[groups] = _compose(config_name, list(groups))
-    cfg = copy.deepcopy(cache[groups])
+    composed: list[Override] = []
+    values: list[Override] = []
+    edits = [o.get_key_element().lstrip("+~") for o in parsed if o.type != OverrideType.CHANGE]
     for override in parsed:
-        if _is_value_override(override):
-            OmegaConf.update(cfg, override.get_key_element(), override.value(), merge=True)
-    return cfg
+        key = override.get_key_element()
+        if (_is_value_override(override, is_group) and not isinstance(override.value(), (dict, list))
+                and not any(_related(key, edit) for edit in edits)):
+            values.append(override)
+        else:
+            composed.append(override)
+    return composed, values
+
+
+def _planned_copy(cfg: DictConfig) -> DictConfig:
+    """``cfg`` with only the :data:`PLANNED_HYDRA_KEYS` of its hydra node (same flags)."""
+    slim = copy.deepcopy(cfg)
+    with read_write(slim.hydra), open_dict(slim.hydra):
+        for key in [k for k in slim.hydra.keys() if k not in PLANNED_HYDRA_KEYS]:
+            del slim.hydra[key]
+    return slim
+
+
+def _value_node(cfg: DictConfig, key: str) -> ValueNode | None:
+    """The existing leaf node at a dotted ``key`` of dicts, or None (a list index, a missing
+    key, a container)."""
+    node: Any = cfg
+    for part in key.split("."):
+        node = node._get_node(part, validate_access=False) if isinstance(node, DictConfig) else None
+        if node is None:
+            return None
+    return node if isinstance(node, ValueNode) else None
+
+
+class Compositions:
+    """The composed configs of a sweep's jobs, sharing one composition between jobs that
+    differ only in values.
+
+    Jobs of a sweep mostly differ in values (particles, iterations, seed); composing the
+    group choices once (Hydra's compose, about 0.15 s) and setting the values gives the same
+    config. The job's config is lent out (:meth:`job`) instead of copied: the values are set
+    on the one composition of its groups and put back afterwards, since even a copy costs
+    7 ms, which the planner of a 1500-job sweep would pay 1500 times. Only values that replace
+    a leaf are put back this way; a job with another value (a dict, a list, a new key) gets
+    a copy. The composition holds only the part of the hydra node that the planner reads
+    (:data:`PLANNED_HYDRA_KEYS`), with the job's own ``hydra.job.override_dirname``.
+    """
+
+    def __init__(self, config_name: str) -> None:
+        self.config_name = config_name
+        self._parsed: dict[str, Override] = {}
+        self._composed: dict[tuple[str, ...], DictConfig] = {}
+        self._parser = OverridesParser.create()
+
+    def parse(self, overrides: list[str]) -> list[Override]:
+        """Hydra's parse of the overrides, each string parsed once (a sweep's jobs repeat them)."""
+        for line in overrides:
+            if line not in self._parsed:
+                (self._parsed[line],) = self._parser.parse_overrides([line])
+        return [self._parsed[line] for line in overrides]
+
+    @contextlib.contextmanager
+    def job(self, overrides: list[str]) -> Iterator[DictConfig]:
+        """The composed config of a job with these overrides, valid within the block only."""
+        parsed = self.parse(overrides)
+        composed, values = split_overrides(parsed)
+        groups = tuple(o.input_line for o in composed)
+        if groups not in self._composed:
+            self._composed[groups] = _planned_copy(_compose(self.config_name, list(groups)))
+        cfg = self._composed[groups]
+        leaves = [_value_node(cfg, o.get_key_element()) for o in values]
+        if any(leaf is None for leaf in leaves):
+            cfg, leaves = copy.deepcopy(cfg), []  # cannot be put back leaf by leaf
+        # the raw values (an interpolation stays one, MISSING stays "???"), put back below
+        saved = [(leaf, leaf._value()) for leaf in leaves]
+        dirname = cfg.hydra.job.override_dirname
+        try:
+            ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
+            config = cfg.hydra.job.config.override_dirname
+            cfg.hydra.job.override_dirname = get_overrides_dirname(
+                [o for o in parsed if not o.is_hydra_override()], exclude_keys=list(config.exclude_keys),
+                item_sep=config.item_sep, kv_sep=config.kv_sep)
+            yield cfg
+        finally:
+            for leaf, value in reversed(saved):
+                leaf._set_value(value)
+            cfg.hydra.job.override_dirname = dirname
 
 
 def _expand(overrides: list[str]) -> list[list[str]]:
@@ -143,23 +250,15 @@ def plan(command: str, args: list[str]) -> Plan:
         sweep_params = OmegaConf.to_container(params, resolve=False) if params else {}
         preset = [f"{k}={v}" for k, v in sweep_params.items()] if multirun else []
         jobs = []
-        composed: dict[tuple[str, ...], Any] = {}
+        compositions = Compositions(config_name)
         combos = _expand(preset + overrides) if multirun else [overrides]
         disk = 0
         for combo in combos:
             current = combo
-            cfg = _compose_cached(config_name, combo, composed)
-            validate(cfg, command=command)
-            if command == "run":
-                cost = limits.check(cfg, parallel=min(_workers(cfg) if multirun else 1, len(combos)))
-                disk = max(disk, cost.disk_bytes)
-            if multirun:
-                job_dir = Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
-            else:
-                job_dir = Path(str(cfg.hydra.run.dir))
-            jobs.append(PlannedJob(tuple(combo), job_dir, config_hash(cfg), False,
-                                   job_config(cfg) if command == "run" else {}, bool(cfg.force),
-                                   command == "run" and cfg.runner.on_conflict == "replace"))
+            with compositions.job(combo) as cfg:
+                job, disk_bytes = _planned_job(cfg, combo, command, multirun, len(combos))
+            jobs.append(job)
+            disk = max(disk, disk_bytes)
     except PlanError:
         raise
     except Exception as exc:  # noqa: BLE001 - Hydra and OmegaConf errors become one clear message
@@ -174,6 +273,24 @@ def plan(command: str, args: list[str]) -> Plan:
     p = Plan(command, multirun, tuple(jobs), root, float(runner.get("lock_wait", 0.0)),
              int(runner.get("retries", 1)), disk)
     return inspect(p) if command == "run" else p
+
+
+def _planned_job(cfg: DictConfig, combo: list[str], command: str, multirun: bool,
+                 n_jobs: int) -> tuple[PlannedJob, int]:
+    """The :class:`PlannedJob` of a job's composed config and the bytes it writes (estimated;
+    0 for evaluate), once validated and checked against the limits (ValueError otherwise)."""
+    validate(cfg, command=command)
+    disk = 0
+    if command == "run":
+        disk = limits.check(cfg, parallel=min(_workers(cfg) if multirun else 1, n_jobs)).disk_bytes
+    if multirun:
+        job_dir = Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
+    else:
+        job_dir = Path(str(cfg.hydra.run.dir))
+    config = job_config(cfg)  # once: the hash is of this dict
+    return PlannedJob(tuple(combo), job_dir, hash_job_config(config), False,
+                      config if command == "run" else {}, bool(cfg.force),
+                      command == "run" and cfg.runner.on_conflict == "replace"), disk
 
 
 def _check_launcher(cfg: Any) -> None:

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import copy
 from pathlib import Path
 from typing import Any
 
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.utils import _save_config
 from hydra.experimental.callback import Callback
-from omegaconf import DictConfig, open_dict, read_write
+from omegaconf import DictConfig, OmegaConf
 
 #: Where a job's Hydra record lives (Hydra's own default ``hydra.output_subdir``).
 OUTPUT_SUBDIR = ".hydra"
@@ -32,10 +31,11 @@ class RecordJobConfig(Callback):
         evaluating = config.get("gains") is not None
         if not evaluating and not config.get("force") and is_up_to_date(out, config_hash(config)):
             return
-        task_cfg = copy.deepcopy(config)
-        with read_write(task_cfg), open_dict(task_cfg):
-            del task_cfg["hydra"]
+        # The files of Hydra's run_job, from configs that are only read: a masked copy of the
+        # job's keys instead of a deep copy of all of it less hydra, and the Hydra config itself
+        # instead of a deep copy (about 20 ms a job less, for the same YAML)
+        task_cfg = OmegaConf.masked_copy(config, [key for key in config.keys() if key != "hydra"])
         hydra_output = out / OUTPUT_SUBDIR
         _save_config(task_cfg, "config.yaml", hydra_output)
-        _save_config(copy.deepcopy(HydraConfig.instance().cfg), "hydra.yaml", hydra_output)
+        _save_config(HydraConfig.instance().cfg, "hydra.yaml", hydra_output)
         _save_config(config.hydra.overrides.task, "overrides.yaml", hydra_output)

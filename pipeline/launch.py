@@ -20,16 +20,134 @@ whether it is up to date).
 from __future__ import annotations
 
 import contextlib
+import copy
+import os
 import time
+import uuid
 from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
-
+from hydra._internal.config_loader_impl import ConfigLoaderImpl, get_overrides_dirname
+from hydra._internal.config_repository import IConfigRepository
 from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.config_search_path import ConfigSearchPath
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from hydra.core.override_parser.types import Override
 from hydra.core.plugins import Plugins
+from hydra.types import HydraContext, RunMode
+from omegaconf import DictConfig, OmegaConf, open_dict
 
-from .sweep import Plan
+from .sweep import Plan, split_overrides
 
 _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
+#: The launcher whose workers get a :class:`SweepConfigLoader` (Hydra's registry name).
+JOBLIB_LAUNCHER = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+
+
+@dataclass
+class _WorkerCache:
+    """What a worker process keeps for :class:`SweepConfigLoader`, for one launch at a time:
+    the compositions of group choices, the config repositories (which groups exist), and
+    the overrides parsed so far."""
+
+    launch: str | None = None
+    composed: dict[tuple[Any, ...], DictConfig] = field(default_factory=dict)
+    repositories: dict[tuple[Any, ...], IConfigRepository] = field(default_factory=dict)
+    parsed: dict[str, Override] = field(default_factory=dict)
+
+    def of_launch(self, launch: str) -> _WorkerCache:
+        """The cache, emptied if it was another launch's (the config files may have changed)."""
+        if self.launch != launch:
+            self.launch = launch
+            self.composed.clear()
+            self.repositories.clear()
+        return self
+
+
+_CACHE = _WorkerCache()
+
+
+class SweepConfigLoader(ConfigLoaderImpl):
+    """Hydra's config loader, composing the group choices of a sweep's jobs once per process.
+
+    :meth:`load_sweep_config` gives the config Hydra's own gives (the hydra node included:
+    its overrides, ``hydra.job.override_dirname``, ``hydra.runtime``), but composes with Hydra
+    only the overrides that are not plain values (group choices, additions, deletions, Hydra's
+    own keys) and caches that composition in the worker process; a job's values are set on a
+    copy, with Hydra's own code. The cache belongs to one launch (``launch``): a worker that a
+    later launch reuses composes afresh, since the config files may have changed in between.
+    Any error of this path falls back on Hydra's own composition, so that a bad override
+    fails as it always has. Defined here, in an importable module, so that the workers can
+    unpickle it.
+
+    Parameters
+    ----------
+    config_search_path
+        Where Hydra looks for configs (the launching process's loader's).
+    launch
+        A name unique to the launch.
+    """
+
+    def __init__(self, config_search_path: ConfigSearchPath, launch: str) -> None:
+        super().__init__(config_search_path=config_search_path)
+        self.launch = launch
+
+    @classmethod
+    def of(cls, loader: Any) -> Any:
+        """A :class:`SweepConfigLoader` for a new launch in place of Hydra's ``loader``
+        (``loader`` itself if it is not Hydra's own kind)."""
+        if type(loader) is not ConfigLoaderImpl and not isinstance(loader, cls):
+            return loader
+        return cls(loader.config_search_path, launch=uuid.uuid4().hex)
+
+    def load_sweep_config(self, master_config: DictConfig, sweep_overrides: list[str]) -> DictConfig:
+        """The config of one job of the sweep, as :meth:`ConfigLoaderImpl.load_sweep_config`."""
+        try:
+            return self._load_from_cache(master_config, list(sweep_overrides))
+        except Exception:  # noqa: BLE001 - Hydra's own composition raises what it raises
+            return super().load_sweep_config(master_config, list(sweep_overrides))
+
+    def _load_from_cache(self, master_config: DictConfig, sweep_overrides: list[str]) -> DictConfig:
+        # the steps of ConfigLoaderImpl.load_sweep_config and _load_configuration_impl, with
+        # the composition of the group choices cached
+        cache = _CACHE.of_launch(self.launch)
+        overrides = list(OmegaConf.to_container(master_config.hydra.overrides.hydra)) + sweep_overrides
+        config_name = master_config.hydra.job.config_name
+        for line in overrides:
+            if line not in cache.parsed:
+                (cache.parsed[line],) = OverridesParser.create().parse_overrides([line])
+        parsed = [cache.parsed[line] for line in overrides]
+        of_hydra = [o for o in parsed if o.is_hydra_override()]
+        of_task = [o for o in parsed if not o.is_hydra_override()]
+        # Hydra's repository of this composition knows which keys are groups (hydra.searchpath
+        # may add some)
+        where = (config_name, tuple(o.input_line for o in of_hydra))
+        if where not in cache.repositories:
+            cache.repositories[where] = self._parse_overrides_and_create_caching_repo(
+                config_name, [o.input_line for o in of_hydra])[1]
+        composed, values = split_overrides(parsed, is_group=cache.repositories[where].group_exists)
+        key = (config_name, tuple(o.input_line for o in composed))
+        if key not in cache.composed:
+            cache.composed[key] = self.load_configuration(config_name=config_name, overrides=list(key[1]),
+                                                          run_mode=RunMode.RUN)
+        cfg = copy.deepcopy(cache.composed[key])
+        ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
+        # what Hydra's composition records of the overrides: all of them, in their order, after
+        # what the config itself has there
+        for name, own in (("hydra", of_hydra), ("task", of_task)):
+            recorded = list(cfg.hydra.overrides[name])
+            composed_here = sum(o.is_hydra_override() == (name == "hydra") for o in composed)
+            cfg.hydra.overrides[name] = recorded[:len(recorded) - composed_here] + [o.input_line for o in own]
+        dirname = cfg.hydra.job.config.override_dirname
+        with open_dict(cfg.hydra):
+            for name in cfg.hydra.job.env_copy:
+                cfg.hydra.job.env_set[name] = os.environ[name]
+        cfg.hydra.runtime.cwd = os.getcwd()
+        cfg.hydra.job.override_dirname = get_overrides_dirname(
+            overrides=of_task, kv_sep=dirname.kv_sep, item_sep=dirname.item_sep, exclude_keys=dirname.exclude_keys)
+        OmegaConf.copy_cache(from_config=master_config, to_config=cfg)
+        return cfg
 
 
 def _hydras_basic_sweeper() -> type[BasicSweeper]:
@@ -78,7 +196,8 @@ def clean_stale(plan: Plan, *, up_to_date_only: bool, wait: float = 0.0) -> None
 @contextlib.contextmanager
 def planned_sweep(plan: Plan) -> Iterator[None]:
     """Within the block, Hydra's :class:`BasicSweeper` launches only ``plan``'s pending jobs
-    and does not compose their configs a second time in this process."""
+    and does not compose their configs a second time in this process, and the workers of
+    Hydra's joblib launcher compose each set of group choices once (:class:`SweepConfigLoader`)."""
     up_to_date = {tuple(job.overrides) for job in plan.jobs if job.up_to_date}
     sweeper = _hydras_basic_sweeper()
     get_job_batch, validate = sweeper.get_job_batch, sweeper.validate_batch_is_legal
@@ -92,6 +211,30 @@ def planned_sweep(plan: Plan) -> Iterator[None]:
     sweeper.get_job_batch = pending_batch
     sweeper.validate_batch_is_legal = validated_by_the_plan
     try:
-        yield
+        with _sweep_config_loader():
+            yield
     finally:
         sweeper.get_job_batch, sweeper.validate_batch_is_legal = get_job_batch, validate
+
+
+@contextlib.contextmanager
+def _sweep_config_loader() -> Iterator[None]:
+    """Within the block, the workers of Hydra's joblib launcher compose their jobs' configs
+    with a :class:`SweepConfigLoader` (the launcher hands its context's loader to each job)."""
+    launcher = Plugins.instance().class_name_to_class.get(JOBLIB_LAUNCHER)
+    if launcher is None:  # the plugin is not installed
+        yield
+        return
+    setup = launcher.setup
+
+    def setup_with_sweep_loader(self: Any, *, hydra_context: HydraContext, task_function: Any,
+                                config: DictConfig) -> None:
+        context = HydraContext(config_loader=SweepConfigLoader.of(hydra_context.config_loader),
+                               callbacks=hydra_context.callbacks)
+        setup(self, hydra_context=context, task_function=task_function, config=config)
+
+    launcher.setup = setup_with_sweep_loader
+    try:
+        yield
+    finally:
+        launcher.setup = setup

@@ -74,9 +74,11 @@ What a recording holds (format 3 of :data:`pipeline.results.ARTEFACT_FORMAT`), b
     the real gain values at them; static) and ``final_best`` (cross-hairs through the job's
     best gains, static, so that the plane says where the search ended on any timeline).
 
-The optimiser's chunks are few: the chunk batcher flushes by size (:data:`BATCH_FLUSH_BYTES`),
-not every 200 ms, so each entity is one chunk or a few instead of one per iteration (a chunk
-carries its own Arrow schema, about 1 kB, and a slow job used to store more schemas than data).
+The optimiser's chunks are few: the recorder buffers up to :data:`ITERATION_BATCH` iterations and
+sends each entity's as one chunk (``send_columns``), and the chunk batcher flushes what is logged
+by size (:data:`BATCH_FLUSH_BYTES`), not every 200 ms, so each entity is one chunk or a few
+instead of one per iteration (a chunk carries its own Arrow schema, about 1 kB, and a slow job
+used to store more schemas than data).
 
 The blueprint (:func:`default_blueprint`) opens on the best run: a tab per timeline (Rerun's
 views draw only the timeline the time panel shows, rerun-io/rerun#6828), the time panel on
@@ -157,6 +159,12 @@ LIVE_FLUSH_TIMEOUT_S = 5.0
 #: 200 ms) cuts a slow job's stream into a chunk per entity and iteration, each with its own
 #: schema, which took a 50-iteration recording from 0.2 to 0.8 MB.
 BATCH_FLUSH_BYTES = 1 << 20
+#: Optimiser iterations (and particles in them) a recorder buffers before it sends them, one
+#: ``send_columns`` per entity: fifteen ``log`` calls an iteration cost about 2 ms (0.1 s of a
+#: default job, 25 ms now). A chunk per entity and batch, as the chunk batcher made of the logs
+#: before (each chunk carries its schema); the particle limit bounds the buffer's memory for
+#: large swarms. A live viewer gets each iteration as it comes.
+ITERATION_BATCH, PARTICLE_BATCH = 50, 1250
 _BATCH_FLUSH_TICK = timedelta(days=365)
 
 #: The recorded trajectory passes within this fraction of each signal's range (max - min over
@@ -756,6 +764,18 @@ def job_document(job: Mapping[str, Any], outcome: Mapping[str, Any] | None, gain
     return "\n".join(lines) + "\n"
 
 
+@dataclasses.dataclass
+class _Step:
+    """One optimiser iteration, as :meth:`JobRecorder._flush_steps` sends it."""
+
+    iteration: int
+    best_cost: float  # cm^2, NaN where not finite
+    logs: np.ndarray  # log10 of the best, min and median cost
+    best: np.ndarray | None  # best-so-far gains, gain units
+    label_cost: float  # the best-so-far cost as its label shows it
+    particles: tuple[np.ndarray, np.ndarray] | None  # the population in the box and its costs
+
+
 class JobRecorder:
     """Stream one tuning job into a Rerun ``.rrd`` file, written atomically (and, optionally,
     live to a viewer).
@@ -832,6 +852,8 @@ class JobRecorder:
         # the history of populations.
         self._best_cost = np.inf
         self._best_position: np.ndarray | None = None
+        self._steps: list[_Step] = []  # iterations not sent yet (see ITERATION_BATCH)
+        self._buffered_particles = 0
         self._closed = False
 
         self._stack = contextlib.ExitStack()
@@ -900,10 +922,6 @@ class JobRecorder:
         if file:
             self._rec.log(entity, *data, static=static)
         self._to_live(lambda s: s.log(entity, *data, static=static))
-
-    def _set_time(self, timeline: str, sequence: int) -> None:
-        self._rec.set_time(timeline, sequence=sequence)
-        self._to_live(lambda s: s.set_time(timeline, sequence=sequence))
 
     def _send_columns(self, entity: str, indexes: list, columns: Any) -> None:
         self._rec.send_columns(entity, indexes=indexes, columns=columns)
@@ -1032,49 +1050,70 @@ class JobRecorder:
     def _log_step(self, iteration: int, best_cost: float, cost_min: float, cost_median: float,
                   best_position: np.ndarray | None,
                   population: tuple[np.ndarray, np.ndarray] | None) -> None:
-        """One iteration's entities (also what :func:`rebuild_recording` replays)."""
-        self._set_time(ITERATION_TIMELINE, iteration)
-        self._log_costs(best_cost, cost_min, cost_median)
-        if best_position is not None:
-            self._log_best_gains(np.asarray(best_position, dtype=float), best_cost)
-        if population is not None:
-            self._log_population(*population)
-
-    def _log_costs(self, best_cost: float, cost_min: float, cost_median: float) -> None:
-        """The best-so-far SSE (cm^2, as the job's history has it), and the log10 of it and
-        of the population's min and median (NaN where not finite)."""
-        self._log(BEST_COST_ENTITY, rr.Scalars(best_cost if np.isfinite(best_cost) else np.nan))
+        """One iteration's entities (also what :func:`rebuild_recording` replays), buffered:
+        :meth:`_flush_steps` sends :data:`ITERATION_BATCH` of them at a time (every one at
+        once while a live viewer watches)."""
         values = np.array([best_cost, cost_min, cost_median], dtype=float)
         with np.errstate(divide="ignore", invalid="ignore"):
             logs = np.where(np.isfinite(values) & (values > 0), np.log10(np.abs(values)), np.nan)
-        self._log(LOG_COST_ENTITY, rr.Scalars(logs))
+        best = None if best_position is None else np.asarray(best_position, dtype=float)
+        particles = None
+        if population is not None:
+            positions, costs = population
+            # Non-finite or out-of-box positions would fall off the unit square.
+            pts = np.clip(positions, self.bounds[:, 0], self.bounds[:, 1])
+            keep = np.isfinite(pts).all(axis=1)
+            particles = (pts[keep], costs[keep])
+        self._steps.append(_Step(iteration, best_cost if np.isfinite(best_cost) else np.nan, logs, best, best_cost,
+                                 particles))
+        self._buffered_particles += 0 if particles is None else len(particles[1])
+        if (len(self._steps) >= ITERATION_BATCH or self._buffered_particles >= PARTICLE_BATCH
+                or self._live is not None):
+            self._flush_steps()
 
-    def _log_best_gains(self, best: np.ndarray, best_cost: float) -> None:
-        """The best-so-far gains as fractions of the box, and a square around them in each
-        plane (labelled with their values)."""
-        frac = self._fractions(best)
-        self._log(GAIN_FRACTION_ENTITY, rr.Scalars(frac))
-        for a, b in self._pairs:
-            label = (f"best so far: {self.gain_names[a]}={_number(best[a])}, "
-                     f"{self.gain_names[b]}={_number(best[b])}, SSE={best_cost:.6g}")
-            self._log(f"{_plane_entity(self.gain_names, (a, b))}/best", rr.Boxes2D(
-                centers=[[frac[a], frac[b]]], half_sizes=[[_BEST_HALF_SIZE, _BEST_HALF_SIZE]],
-                colors=[BEST_RGB], radii=-1.5, labels=[label], show_labels=False, draw_order=20.0))
-
-    def _log_population(self, positions: np.ndarray, costs: np.ndarray) -> None:
-        """The particles in each gain plane, as fractions of the box, coloured by log cost."""
-        # Non-finite or out-of-box positions would fall off the unit square.
-        pts = np.clip(positions, self.bounds[:, 0], self.bounds[:, 1])
-        keep = np.isfinite(pts).all(axis=1)
-        pts, costs = pts[keep], costs[keep]
-        frac = self._fractions(pts)
-        colors = cost_colors(costs)
-        for a, b in self._pairs:
-            ga, gb = self.gain_names[a], self.gain_names[b]
-            labels = [f"{ga}={_number(p[a])}, {gb}={_number(p[b])}, SSE={c:.6g}" for p, c in zip(pts, costs)]
-            self._log(_plane_entity(self.gain_names, (a, b)), rr.Points2D(
-                frac[:, [a, b]], colors=colors, labels=labels, show_labels=False, radii=_PARTICLE_RADIUS,
-                draw_order=10.0))
+    def _flush_steps(self) -> None:
+        """Send the buffered iterations, one ``send_columns`` per entity on the ``iteration``
+        timeline: the best-so-far SSE (cm^2, as the job's history has it) and the log10 of
+        it and of the population's min and median (NaN where not finite); the best-so-far
+        gains as fractions of the box, and a square around them in each plane (labelled with
+        their values); the particles in each gain plane, as fractions of the box, coloured
+        by log cost."""
+        steps, self._steps, self._buffered_particles = self._steps, [], 0
+        if not steps:
+            return
+        at = [rr.TimeColumn(ITERATION_TIMELINE, sequence=[s.iteration for s in steps])]
+        self._send_columns(BEST_COST_ENTITY, at, rr.Scalars.columns(scalars=[s.best_cost for s in steps]))
+        self._send_columns(LOG_COST_ENTITY, at, rr.Scalars.columns(
+            scalars=np.concatenate([s.logs for s in steps])).partition([len(LOG_COST_SERIES)] * len(steps)))
+        with_best = [s for s in steps if s.best is not None]
+        if with_best:
+            at_best = [rr.TimeColumn(ITERATION_TIMELINE, sequence=[s.iteration for s in with_best])]
+            frac = self._fractions(np.array([s.best for s in with_best]))
+            self._send_columns(GAIN_FRACTION_ENTITY, at_best, rr.Scalars.columns(
+                scalars=frac.reshape(-1)).partition([len(self.gain_names)] * len(with_best)))
+            n = len(with_best)
+            for a, b in self._pairs:
+                labels = [f"best so far: {self.gain_names[a]}={_number(s.best[a])}, "
+                          f"{self.gain_names[b]}={_number(s.best[b])}, SSE={s.label_cost:.6g}" for s in with_best]
+                self._send_columns(f"{_plane_entity(self.gain_names, (a, b))}/best", at_best, rr.Boxes2D.columns(
+                    centers=frac[:, [a, b]], half_sizes=np.full((n, 2), _BEST_HALF_SIZE), colors=[BEST_RGB] * n,
+                    radii=[-1.5] * n, labels=labels, show_labels=[False] * n, draw_order=[20.0] * n))
+        with_particles = [s for s in steps if s.particles is not None]
+        if with_particles:
+            at_particles = [rr.TimeColumn(ITERATION_TIMELINE, sequence=[s.iteration for s in with_particles])]
+            pts = np.concatenate([s.particles[0] for s in with_particles]).reshape(-1, len(self.gain_names))
+            costs = np.concatenate([s.particles[1] for s in with_particles])
+            lengths = [len(s.particles[1]) for s in with_particles]
+            frac = self._fractions(pts)
+            colors = np.concatenate([cost_colors(s.particles[1]) for s in with_particles])  # per population
+            n = len(with_particles)
+            for a, b in self._pairs:
+                ga, gb = self.gain_names[a], self.gain_names[b]
+                labels = [f"{ga}={_number(p[a])}, {gb}={_number(p[b])}, SSE={c:.6g}" for p, c in zip(pts, costs)]
+                self._send_columns(_plane_entity(self.gain_names, (a, b)), at_particles, [
+                    *rr.Points2D.columns(positions=frac[:, [a, b]], colors=colors, labels=labels).partition(lengths),
+                    *rr.Points2D.columns(radii=[_PARTICLE_RADIUS] * n, show_labels=[False] * n,
+                                         draw_order=[10.0] * n)])
 
     def log_record(self, record: OptimiserRecord) -> None:
         """Log again, iteration by iteration, the optimiser's progress another recording holds
@@ -1091,6 +1130,7 @@ class JobRecorder:
                     population = (self._gains(population[0]), population[1])
             self._log_step(int(iteration), float(record.best_cost[k]), float(record.cost_min[k]),
                            float(record.cost_median[k]), None if np.isnan(best).all() else best, population)
+        self._flush_steps()
 
     def log_trajectory(self, columns: Mapping[str, np.ndarray], *,
                        rel_tol: float = TRAJECTORY_REL_TOL) -> None:
@@ -1114,6 +1154,7 @@ class JobRecorder:
             signal's range; 0 keeps every sample that is not on a line with its neighbours.
         """
         self._raise_write_error()
+        self._flush_steps()
         if "t" not in columns:
             raise KeyError("trajectory columns must include 't' (simulation time, s)")
         t = np.asarray(columns["t"], dtype=float)
@@ -1169,6 +1210,7 @@ class JobRecorder:
             within 1e-3 of the box's width from one.
         """
         self._raise_write_error()
+        self._flush_steps()
         # Numbers as floats (and counts as ints), so that a field keeps its type from job to job.
         metrics = {k: float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) else v
                    for k, v in (metrics or {}).items()}
@@ -1206,6 +1248,7 @@ class JobRecorder:
     def _finish(self) -> None:
         """Flush the stream, copy its last bytes and make the temporary file durable."""
         self._raise_write_error()
+        self._flush_steps()
         try:
             self._rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except Exception as exc:  # noqa: BLE001 - rerun raises a plain Exception on timeout

@@ -442,8 +442,13 @@ def job_config(cfg: DictConfig) -> dict[str, Any]:
     costs about a quarter of a masked copy of the config converted whole (2 ms instead of
     7 ms, which a sweep's planner pays for every job), for the same dict.
     """
-    container = {str(key): _resolved(cfg, str(key)) for key in cfg.keys()
-                 if key != "hydra" and key not in _BOOKKEEPING}
+    return without_neutral_keys({str(key): _resolved(cfg, str(key)) for key in cfg.keys()
+                                 if key != "hydra" and key not in _BOOKKEEPING})
+
+
+def without_neutral_keys(container: dict[str, Any]) -> dict[str, Any]:
+    """``container`` (a resolved job config, in place) less the assumption axes at the values
+    that reproduce the paper-literal runs (see :func:`job_config`)."""
     if container.get("objective") == "nominal":
         for key in ("objective", "ensemble", "cvar_level"):
             container.pop(key, None)

@@ -17,7 +17,7 @@ from hydra.types import RunMode
 from omegaconf import OmegaConf, open_dict
 
 from pipeline import launch, sweep
-from pipeline.config import _NEUTRAL, config_hash, hash_job_config, job_config, register_schemas
+from pipeline.config import config_hash, hash_job_config, job_config, register_schemas, without_neutral_keys
 from test_cli import run_cli
 
 PRESETS = sorted(p.stem for p in (sweep.CONF_DIR / "experiment").glob("*.yaml"))
@@ -52,18 +52,7 @@ def _straightforward_job_config(cfg) -> dict:
         OmegaConf.masked_copy(cfg, [k for k in cfg.keys() if k != "hydra"]), resolve=True)
     for key in ("force", "gains", "name", "experiment", "budget", "validation", "runner"):
         container.pop(key, None)
-    if container.get("objective") == "nominal":
-        for key in ("objective", "ensemble", "cvar_level"):
-            container.pop(key, None)
-    elif container.get("objective") != "cvar":
-        container.pop("cvar_level", None)
-    if (container.get("load") or {}).get("kind") == "constant":
-        container.pop("load", None)
-    for (section, key), neutral in _NEUTRAL.items():
-        node = container.get(section)
-        if isinstance(node, dict) and key in node and node[key] == neutral:
-            node.pop(key)
-    return container
+    return without_neutral_keys(container)
 
 
 def _sample(jobs: list, n: int = 6) -> list:

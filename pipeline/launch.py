@@ -14,7 +14,8 @@ after the other in the launching process, before the first one starts
 config again only to find its result there. :func:`planned_sweep` skips both for the duration of
 a launch: the batch holds the plan's pending jobs only, and is not composed again in this
 process. A batch entry the plan does not know is launched as before (the job itself checks
-whether it is up to date).
+whether it is up to date). Within the same block each joblib worker composes a set of group
+choices once (:class:`SweepConfigLoader`) instead of composing every job whole.
 """
 
 from __future__ import annotations

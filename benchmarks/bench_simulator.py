@@ -15,6 +15,12 @@ For each controller, 25 seeded random gain sets within the default bounds are sc
   against (DESIGN.md), and an independent check of the SSE;
 * the largest relative SSE error of ours against the LSODA rtol-1e-10 reference.
 
+Then the same comparison at the two tuned optima that dominate a grid's time (``--tuned``, on
+by default): the gains PSO finds at (25 particles, 50 iterations), seed 0, in the paper's boxes.
+The CSMC's sits on c1's upper bound with c2 = 0, so its sliding dynamics e'' + c1 e = const are
+an undamped 50 Hz oscillator that the square wave's edges keep ringing for the whole run: every
+method has to resolve it, and a run costs about six times a random gain set's.
+
 It also reports the first-call time of a fresh subprocess (numba cache=True, so nothing is
 recompiled once the cache is warm). Run: ``python benchmarks/bench_simulator.py``.
 """
@@ -40,6 +46,10 @@ from lean_lsoda import lean_sse  # noqa: E402
 
 N_SETS = 25
 SEED = 2024
+#: Where the paper's grid spends its time: PSO's best gains at (25, 50), seed 0, default scenario
+#: (``eha.optim.minimize(..., "pso", particles=25, iterations=50, rng=0)`` on ``eha.sse_batch``).
+TUNED = {"msmc": [1000.0, 10000.0, 82022.25049669, 0.0],
+         "csmc": [1e5, 0.0, 89303.2056, 80.0976507]}
 
 _FRESH = """
 import time, numpy as np
@@ -58,8 +68,9 @@ def gain_sets(controller: str, n: int = N_SETS, seed: int = SEED) -> np.ndarray:
     return bounds[:, 0] + rng.random((n, 4)) * (bounds[:, 1] - bounds[:, 0])
 
 
-def bench(controller: str, scenario: eha.Scenario, repeats: int, py_func: bool) -> dict:
-    gains = gain_sets(controller)
+def bench(controller: str, scenario: eha.Scenario, repeats: int, py_func: bool,
+          gains: np.ndarray | None = None) -> dict:
+    gains = gain_sets(controller) if gains is None else gains
     n = gains.shape[0]
     result = eha.sse_batch(scenario, controller, gains)  # warm-up (and compilation if uncached)
     times = []
@@ -118,6 +129,8 @@ def _lsoda_plain_python_ms(controller: str, gains: np.ndarray) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--no-tuned", dest="tuned", action="store_false",
+                        help="skip the comparison at the tuned optima (about 5 s)")
     parser.add_argument("--no-plain-python", dest="py_func", action="store_false",
                         help="skip the LSODA baseline with the equations as plain Python (about 4 s per controller)")
     args = parser.parse_args()
@@ -139,6 +152,14 @@ def main() -> None:
         if "lsoda_py_ms" in r:
             print(f"      LSODA with our kernels' source as plain Python (numba disabled): "
                   f"{r['lsoda_py_ms']:.0f} ms/run, ratio {r['ratio_py']:.0f}")
+
+    if args.tuned:
+        print("\nat the tuned optima (PSO, 25 x 50, seed 0), the runs a grid spends its time on:")
+        for controller, gains in TUNED.items():
+            r = bench(controller, scenario, args.repeats, False, np.array([gains]))
+            print(f"{controller:5} ours {r['ours_ms']:.2f} ms/run, {r['steps']:.0f} steps, rel err {r['err']:.1e}; "
+                  f"lean scipy loop {r['lean_ms']:.0f} ms/run, {r['lean_nfev']:.0f} RHS calls, rel err "
+                  f"{r['lean_err']:.1e}; ratio {r['ratio_lean']:.0f}")
 
     fresh = subprocess.run([sys.executable, "-c", _FRESH], capture_output=True, text=True, check=True)
     t_import, t_first = (float(v) for v in fresh.stdout.split())

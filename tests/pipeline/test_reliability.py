@@ -158,7 +158,9 @@ def test_a_killed_launcher_takes_its_workers_and_jobs_with_it(tmp_path):
 
 # -- concurrent sweeps ---------------------------------------------------------------------
 def test_a_second_sweep_on_a_busy_folder_exits_with_a_message_and_the_first_finishes(tmp_path):
-    args = ["-m", "seed=range(0,4)", "particles=20", "iterations=40", "duration=2.0", "name=cc"]
+    # jobs of several seconds, so that the first sweep is still at work when the second one
+    # has started and planned, on a busy machine too
+    args = ["-m", "seed=range(0,4)", "particles=20", "iterations=120", "duration=2.0", "name=cc"]
     first = _start(args, tmp_path)
     root = tmp_path / "outputs" / "cc"
     try:

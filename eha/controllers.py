@@ -98,7 +98,8 @@ class SlidingModeController:
         return np.array([self.bounds[g] for g in GAIN_NAMES], dtype=np.float64)
 
     def packed(self) -> np.ndarray:
-        """Settings in the order the compiled control law unpacks them."""
+        """Settings in the order the compiled control law unpacks them (eha.integrator.integrate
+        unpacks all six by position: a new field goes there too)."""
         return np.array([self.code, float(self.disturbance_feedforward), self.phi, self.pressure_floor,
                          self.load_estimate_factor, self.sample_time or 0.0])
 

@@ -97,7 +97,8 @@ class PlantParams:
         return math.inf if self.u_max is None else float(self.u_max)
 
     def packed(self) -> np.ndarray:
-        """Parameters in the order the compiled kernels unpack them."""
+        """Parameters in the order the compiled kernels unpack them (eha.integrator.integrate
+        and eha.sampled unpack all ten by position: a new field goes there too)."""
         return np.array(
             [self.m, self.s, self.f, self.k, self.kl, self.kc, self.c, self.kv, self.Pa,
              VALVE_FLOWS[self.valve_flow]],

@@ -3,7 +3,9 @@
 For each controller, 25 seeded random gain sets within the default bounds are scored:
 
 * ours: ``eha.sse_batch`` on the (25, 4) batch, single core, after a warm-up call, best of
-  ``--repeats`` timed calls, in ms per 8 s run;
+  ``--repeats`` timed calls, in ms per 8 s run; taken five times, each right before a fifth of
+  the lean loop's runs (below), and averaged, so that the target's ratio is of the same moments
+  on a machine whose speed drifts;
 * LSODA: ``scipy.integrate.solve_ivp(method="LSODA", rtol=1e-6, atol=1e-9)`` calling the same
   compiled right-hand side ``eha.closed_loop.closed_loop_rhs`` from Python, edge to edge of the
   square wave with ``t_eval`` at the samples;
@@ -45,6 +47,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from lean_lsoda import lean_sse  # noqa: E402
 
 N_SETS = 25
+#: The lean loop runs in this many blocks, each after a timing of ours (see :func:`bench`).
+LEAN_BLOCKS = 5
 SEED = 2024
 #: Where the paper's grid spends its time: PSO's best gains at (25, 50), seed 0, default scenario
 #: (``eha.optim.minimize(..., "pso", particles=25, iterations=50, rng=0)`` on ``eha.sse_batch``).
@@ -73,21 +77,30 @@ def bench(controller: str, scenario: eha.Scenario, repeats: int, py_func: bool,
     gains = gain_sets(controller) if gains is None else gains
     n = gains.shape[0]
     result = eha.sse_batch(scenario, controller, gains)  # warm-up (and compilation if uncached)
-    times = []
-    for _ in range(repeats):
+
+    def ours_seconds() -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            eha.sse_batch(scenario, controller, gains)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    # The lean loop in blocks of gain sets, each right after a timing of ours: this machine's
+    # speed drifts by tens of per cent within a minute, and the ratio is of the same moments.
+    ours, lean, lean_s = [], [], 0.0
+    for block in np.array_split(np.arange(n), min(n, LEAN_BLOCKS)):
+        ours.append(ours_seconds())
         t0 = time.perf_counter()
-        eha.sse_batch(scenario, controller, gains)
-        times.append(time.perf_counter() - t0)
-    ours_ms = min(times) / n * 1e3
+        lean += [lean_sse(controller, g) for g in gains[block]]
+        lean_s += time.perf_counter() - t0
+    ours_ms = np.mean(ours) / n * 1e3
+    lean_ms = lean_s / n * 1e3
 
     t0 = time.perf_counter()
     lsoda = [lsoda_sse(scenario, controller, g, rtol=1e-6, atol=1e-9) for g in gains]
     lsoda_ms = (time.perf_counter() - t0) / n * 1e3
     nfev = np.mean([e for _, e in lsoda])
-
-    t0 = time.perf_counter()
-    lean = [lean_sse(controller, g) for g in gains]
-    lean_ms = (time.perf_counter() - t0) / n * 1e3
 
     reference = np.array([lsoda_sse(scenario, controller, g)[0] for g in gains])
     err = np.abs(result.sse / reference - 1.0)

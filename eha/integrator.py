@@ -289,7 +289,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
     n = N_STATES
     # the parameters as values, not arrays that the work buffers might alias, so that the
     # compiler keeps their quotients (k/m, s/kc, ...) out of the step loop: the same
-    # operations on the same numbers, in half the time
+    # operations on the same numbers, the right-hand side in half the time
     p = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
     pm = (pm[0], pm[1], pm[2], pm[3], pm[4], pm[5], pm[6], pm[7], pm[8], pm[9])
     gains = (gains[0], gains[1], gains[2], gains[3])

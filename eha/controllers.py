@@ -98,8 +98,8 @@ class SlidingModeController:
         return np.array([self.bounds[g] for g in GAIN_NAMES], dtype=np.float64)
 
     def packed(self) -> np.ndarray:
-        """Settings in the order the compiled control law unpacks them (eha.integrator.integrate
-        unpacks all six by position: a new field goes there too)."""
+        """Settings in the order the compiled control law unpacks them (all six by position in
+        :func:`setting_values` too: a new field goes there as well)."""
         return np.array([self.code, float(self.disturbance_feedforward), self.phi, self.pressure_floor,
                          self.load_estimate_factor, self.sample_time or 0.0])
 
@@ -144,6 +144,12 @@ def make_controller(controller: str | SlidingModeController) -> SlidingModeContr
     if isinstance(controller, str) and controller.lower() in CONTROLLERS:
         return CONTROLLERS[controller.lower()]()
     raise ValueError(f"controller must be one of {sorted(CONTROLLERS)} or a controller object, got {controller!r}")
+
+
+@kernel(inline="always")
+def setting_values(ctrl):
+    """The packed settings as a tuple of values (see eha.plant.parameter_values)."""
+    return (ctrl[0], ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5])
 
 
 @kernel(inline="always")

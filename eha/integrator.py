@@ -29,6 +29,8 @@ import numpy as np
 from ._jit import kernel
 from .branches import FREE, branch_of, limiter_margin
 from .closed_loop import N_STATES, closed_loop_rhs_at_inputs, inputs_at
+from .controllers import setting_values
+from .plant import parameter_values
 
 # RODAS coefficients (Hairer & Wanner, Solving ODEs II, Sec. VI.4; code RODAS, METH=1) in the
 # formulation (I/(gamma h) - J) k_i = f(t + c_i h, y + sum a_ij k_j) + h d_i f_t + sum c_ij k_j / h.
@@ -287,13 +289,10 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         Steps attempted.
     """
     n = N_STATES
-    # the parameters as values, not arrays that the work buffers might alias, so that the
-    # compiler keeps their quotients (k/m, s/kc, ...) out of the step loop: the same
-    # operations on the same numbers, the right-hand side in half the time
-    p = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
-    pm = (pm[0], pm[1], pm[2], pm[3], pm[4], pm[5], pm[6], pm[7], pm[8], pm[9])
+    # the numbers as values, not arrays (eha.plant.parameter_values): the same operations on
+    # the same numbers, the right-hand side in half the time
+    p, pm, ctrl = parameter_values(p), parameter_values(pm), setting_values(ctrl)
     gains = (gains[0], gains[1], gains[2], gains[3])
-    ctrl = (ctrl[0], ctrl[1], ctrl[2], ctrl[3], ctrl[4], ctrl[5])
     phi = ctrl[2]
     n_samples = int(round(duration / sample_time))
     store = samples_out.shape[0] >= n_samples

@@ -97,13 +97,21 @@ class PlantParams:
         return math.inf if self.u_max is None else float(self.u_max)
 
     def packed(self) -> np.ndarray:
-        """Parameters in the order the compiled kernels unpack them (eha.integrator.integrate
-        and eha.sampled unpack all ten by position: a new field goes there too)."""
+        """Parameters in the order the compiled kernels unpack them (all ten by position in
+        :func:`parameter_values` too: a new field goes there as well)."""
         return np.array(
             [self.m, self.s, self.f, self.k, self.kl, self.kc, self.c, self.kv, self.Pa,
              VALVE_FLOWS[self.valve_flow]],
             dtype=np.float64,
         )
+
+
+@kernel(inline="always")
+def parameter_values(p):
+    """The packed parameters as a tuple of values: an integrator's step loop reads them so,
+    not from an array that its work buffers might alias, so that the compiler keeps their
+    quotients (k/m, s/kc, ...) out of the loop."""
+    return (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
 
 
 @kernel(inline="always")

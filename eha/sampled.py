@@ -23,7 +23,7 @@ from .closed_loop import inputs_at
 from .controllers import control_law
 from .integrator import DIVERGED, FAC_GROW, FAC_SHRINK, OK, SAFETY, STEP_LIMIT, STEP_UNDERFLOW
 from .load import load_at
-from .plant import plant_derivatives
+from .plant import parameter_values, plant_derivatives
 
 # Dormand-Prince 5(4) (Hairer, Norsett and Wanner, Solving ODEs I, Table II.5.2).
 C2, C3, C4, C5 = 0.2, 0.3, 0.8, 8.0 / 9.0
@@ -94,9 +94,7 @@ def integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, s
         Runge-Kutta steps attempted.
     """
     tc = ctrl[5]
-    # the plant's parameters as values, not an array that the stage buffers might alias, so
-    # that the compiler can keep its quotients out of the step loop
-    p = (p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8], p[9])
+    p = parameter_values(p)  # values, not an array the stage buffers might alias
     atol = (atol[0], atol[1], atol[2])
     n_samples = int(round(duration / sample_time))
     store = samples_out.shape[0] >= n_samples and controls_out.shape[0] >= n_samples

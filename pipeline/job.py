@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
 import math
 import os
@@ -271,6 +272,7 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Sce
     isolate = bool(cfg.runner.isolate) and isolation.fork_available()
     if isolate:
         _warm_kernels(scenario, controller)
+    _freeze_heap()
     retries = int(cfg.runner.retries)
     started = time.perf_counter()
     killed: list[str] = []
@@ -424,6 +426,26 @@ def _warm_kernels(scenario: eha.Scenario, controller: eha.SlidingModeController)
         compile_thinning()
     except Exception:  # noqa: BLE001 - the job itself will report it
         pass
+
+
+_frozen = False
+
+
+def _freeze_heap() -> None:
+    """Once per process, after the first job's imports and kernels: move every object the
+    garbage collector tracks to its permanent generation (:func:`gc.freeze`).
+
+    A full collection of a worker's heap (numba, Hydra, pandas, Rerun: a few million objects)
+    takes about 0.2 s, and the configs each job composes trigger one every few jobs; frozen,
+    the modules are not traversed again, in the worker nor in the jobs it forks (whose
+    collections no longer write to every object's header, the pages they share with it).
+    Once only: what later jobs allocate stays collectable.
+    """
+    global _frozen
+    if not _frozen:
+        _frozen = True
+        gc.collect()
+        gc.freeze()
 
 
 _watching = False

@@ -36,6 +36,7 @@ from hydra.core.config_search_path import ConfigSearchPath
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override
 from hydra.core.plugins import Plugins
+from hydra.core.singleton import Singleton
 from hydra.types import HydraContext, RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
@@ -94,6 +95,11 @@ class SweepConfigLoader(ConfigLoaderImpl):
         super().__init__(config_search_path=config_search_path)
         self.launch = launch
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # unpickled in a worker, with the job it is to compose, before the job starts
+        self.__dict__.update(state)
+        _keep_plugins_across_jobs()
+
     @classmethod
     def of(cls, loader: Any) -> Any:
         """A :class:`SweepConfigLoader` for a new launch in place of Hydra's ``loader``
@@ -149,6 +155,29 @@ class SweepConfigLoader(ConfigLoaderImpl):
             overrides=of_task, kv_sep=dirname.kv_sep, item_sep=dirname.item_sep, exclude_keys=dirname.exclude_keys)
         OmegaConf.copy_cache(from_config=master_config, to_config=cfg)
         return cfg
+
+
+def _keep_plugins_across_jobs() -> None:
+    """In this (worker) process, Hydra's ``Singleton.set_state`` keeps the process's plugin
+    registry instead of scanning the installed plugins again.
+
+    The joblib launcher restores Hydra's singletons at the start of every job; they travel
+    without the plugin registry, which ``set_state`` then rebuilds by walking every
+    ``hydra_plugins`` package on disk (20-40 ms a job). The plugins installed do not change
+    while a worker lives, so the registry it built once is the one a new scan would build.
+    """
+    set_state = Singleton.__dict__["set_state"].__func__
+    if getattr(set_state, "keeps_plugins", False):
+        return
+
+    def set_state_keeping_plugins(state: Any) -> None:
+        plugins = Singleton._instances.get(Plugins)
+        if plugins is not None and Plugins not in state["instances"]:
+            state = {**state, "instances": {**state["instances"], Plugins: plugins}}
+        set_state(state)
+
+    set_state_keeping_plugins.keeps_plugins = True  # type: ignore[attr-defined]
+    Singleton.set_state = staticmethod(set_state_keeping_plugins)
 
 
 def _hydras_basic_sweeper() -> type[BasicSweeper]:

@@ -93,3 +93,52 @@ print(json.dumps([len(k.signatures) for k in kernels]))
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.splitlines()[-1]) == [1, 1, 1, 1, 1, 1]
+
+
+_SET_STATE = """
+import pickle
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.plugins import Plugins
+from hydra.core.singleton import Singleton
+from hydra._internal.utils import create_config_search_path
+from pipeline.launch import SweepConfigLoader
+
+plugins = Plugins.instance()
+state = Singleton.get_state()  # as the joblib launcher sends it: without the plugin registry
+HydraConfig.instance().cfg = "this job's"
+if {unpickle}:
+    pickle.loads(pickle.dumps(SweepConfigLoader(create_config_search_path(None), launch='x')))  # as in a worker
+Singleton.set_state(state)
+print(Plugins.instance() is plugins, HydraConfig.instance().cfg != "this job's")
+"""
+
+
+def test_a_worker_keeps_its_plugin_registry_from_job_to_job():
+    # Hydra's own set_state scans the installed plugins again for every job; a worker that has
+    # unpickled the sweep's config loader keeps the registry it has, and takes the job's other
+    # singletons from the state
+    def run(unpickle: bool) -> str:
+        return subprocess.run([sys.executable, "-c", _SET_STATE.format(unpickle=unpickle)], capture_output=True,
+                              text=True, check=True).stdout.split()
+
+    assert run(False) == ["False", "True"]
+    assert run(True) == ["True", "True"]
+
+
+_FREEZE = """
+import gc
+from pipeline import job
+
+job._freeze_heap()
+frozen = gc.get_freeze_count()
+garbage = [[]]
+garbage[0].append(garbage)  # a cycle made after the first job's freeze
+del garbage
+job._freeze_heap()  # a later job's: nothing more is frozen, the cycle stays collectable
+print(frozen > 100_000, gc.get_freeze_count() == frozen, gc.collect() >= 2)
+"""
+
+
+def test_a_worker_freezes_its_imports_once_and_later_garbage_stays_collectable():
+    out = subprocess.run([sys.executable, "-c", _FREEZE], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["True", "True", "True"]

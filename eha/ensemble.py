@@ -15,7 +15,6 @@ from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
-from scipy.stats import qmc
 
 from .plant import PlantParams
 
@@ -72,6 +71,8 @@ class PlantEnsemble:
 
     def unit_samples(self) -> np.ndarray:
         """The (n_plants, 8) design in [0, 1): columns m, f, k, kl, kc, Pa, kv, load."""
+        from scipy.stats import qmc  # here: scipy.stats takes 1.4 s to import, a third of ``import eha``
+
         d = len(UNCERTAIN_PARAMETERS) + 1
         engine = (qmc.LatinHypercube(d, rng=self.seed) if self.method == "lhs"
                   else qmc.Sobol(d, rng=self.seed))

@@ -438,8 +438,8 @@ def _freeze_heap() -> None:
     """Once per process, after the first job's imports and kernels: move every object the
     garbage collector tracks to its permanent generation (:func:`gc.freeze`).
 
-    A full collection of a worker's heap (numba, Hydra, pandas, Rerun: a few million objects)
-    takes about 0.2 s, and the configs each job composes trigger one every few jobs; frozen,
+    A full collection of a worker's heap (numba, Hydra, pandas, Rerun: about 180,000 tracked
+    objects) takes 0.12-0.23 s, and the configs each job composes trigger one every few jobs; frozen,
     the modules are not traversed again, in the worker nor in the jobs it forks (whose
     collections no longer write to every object's header, the pages they share with it).
     Once only: what later jobs allocate stays collectable.

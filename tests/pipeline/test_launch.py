@@ -117,7 +117,7 @@ def test_a_worker_keeps_its_plugin_registry_from_job_to_job():
     # Hydra's own set_state scans the installed plugins again for every job; a worker that has
     # unpickled the sweep's config loader keeps the registry it has, and takes the job's other
     # singletons from the state
-    def run(unpickle: bool) -> str:
+    def run(unpickle: bool) -> list[str]:
         return subprocess.run([sys.executable, "-c", _SET_STATE.format(unpickle=unpickle)], capture_output=True,
                               text=True, check=True).stdout.split()
 

@@ -7,7 +7,7 @@ is not stiff (S stays outside the boundary layer). There eha's RODAS takes 12,25
 about 0.65 ms (30 a period). This script integrates the same closed loop (eha's own compiled
 right-hand side, reference and load) with Dormand and Prince's explicit DOP853 (the tableau of
 ``scipy.integrate``'s DOP853, its 5(3) error estimate and its 7th-order dense output at the
-samples, Hairer's step control), on the free branches of the limiters (no switching-point
+samples, the step control of scipy's DOP853), on the free branches of the limiters (no switching-point
 handling), and compares it with ``eha.sse_batch`` in alternating timings, with the relative SSE
 error of both against the converged LSODA reference (rtol 1e-10).
 
@@ -170,7 +170,7 @@ def main() -> None:
             for _ in range(5):
                 for run in times:
                     t0 = time.perf_counter()
-                    out = run()
+                    run()
                     times[run].append(time.perf_counter() - t0)
             (sse_o, steps_o), (sse_c, steps_c) = ours(), candidate()
             t_o, t_c = 1e3 * min(times[ours]), 1e3 * min(times[candidate])

@@ -25,6 +25,9 @@ from test_cli import job_dirs, run_cli
 TINY = ["particles=3", "iterations=2", "duration=1.0"]
 # Long enough to be caught mid-run (about 1.5 s a job), short enough for a test.
 SLOWER = ["particles=10", "iterations=30", "duration=2.0"]
+# A tuning that lasts about a second (2000 runs of 2 s), so that a kill 0.3 s into a job lands
+# mid-tuning: SLOWER's 300 runs can be done by then.
+KILLABLE = ["particles=10", "iterations=200", "duration=2.0"]
 
 
 def _env() -> dict[str, str]:
@@ -87,7 +90,7 @@ def test_changed_config_under_the_same_name_is_refused_and_nothing_is_lost(tmp_p
 # -- killed workers ------------------------------------------------------------------------
 @pytest.mark.parametrize("retries", [0, 1])
 def test_sigkill_of_a_job_loses_that_job_only(tmp_path, retries):
-    args = ["-m", "seed=0,1,2,3", *SLOWER, "name=kill", f"runner.retries={retries}"]
+    args = ["-m", "seed=0,1,2,3", *KILLABLE, "name=kill", f"runner.retries={retries}"]
     proc = _start(args, tmp_path)
     root = tmp_path / "outputs" / "kill"
     try:
@@ -111,7 +114,7 @@ def test_sigkill_of_a_job_loses_that_job_only(tmp_path, retries):
         assert killed["status"] == "failed" and killed["signal"] == "SIGKILL"
         assert "SIGKILL" in killed["error"] and "out-of-memory" in killed["error"]
         # what it had done before the signal
-        assert 0 < killed["evaluations"] < 10 * 30
+        assert 0 < killed["evaluations"] < 10 * 200
         assert len(killed["history"]) == killed["evaluations"] // 10
         assert not (victim / "trajectory.parquet").exists() and not (victim / "recording.rrd").exists()
         assert "3 ok, 1 failed, 0 missing" in err and "SIGKILL" in err and "sweep incomplete" in err

@@ -411,10 +411,8 @@ _warm: set[tuple[bool, str]] = set()
 
 
 def _warm_kernels(scenario: eha.Scenario, controller: eha.SlidingModeController) -> None:
-    """Load the compiled kernels, and the sampling designs every job's validation draws its
-    plants with (``scipy.stats``, imported on first use), in this process before forking, so
-    that every job's child shares them instead of loading them again (best effort: a failure
-    here is the job's)."""
+    """Load the compiled kernels in this process before forking, so that every job's child
+    shares them instead of loading them again (best effort: a failure here is the job's)."""
     key = (controller.sample_time is None, controller.name)
     if key in _warm:
         return
@@ -426,7 +424,6 @@ def _warm_kernels(scenario: eha.Scenario, controller: eha.SlidingModeController)
         eha.sse_batch(short, controller, mid[None, :])
         eha.simulate(short, controller, mid)
         compile_thinning()
-        import scipy.stats  # noqa: F401
     except Exception:  # noqa: BLE001 - the job itself will report it
         pass
 

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numba
 
+from . import _inlining
+
 
 def configure() -> Path:
     """Point numba's cache at ``<base>/eha-numba-<hash>``; ``base`` is $NUMBA_CACHE_DIR if set,
@@ -31,6 +33,7 @@ def configure() -> Path:
 
 
 configure()  # before any kernel is defined
+_inlining.install()
 
 # error_model="numpy": a division by zero gives inf or nan, which the integrator scores as a
 # diverged run, instead of raising inside a batch; it also drops a zero check per division

@@ -1,0 +1,97 @@
+"""Compile time of the simulator's kernels, and the first run on a fresh clone, with numba's
+stock inliner against eha's (``eha/_inlining.py``), alternating, each in a fresh process with
+an empty numba cache.
+
+    python benchmarks/bench_compile.py               # the kernels a tuning job runs, 3 pairs
+    python benchmarks/bench_compile.py --first-run   # the quick start's run on a fresh clone, 2 pairs
+
+The kernels' machine code must be the same both ways; the benchmark compares the integrator's
+assembly and stops if it differs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+_COMPILE = """
+import hashlib, time
+started = time.perf_counter()
+from eha.simulator import compile_kernels
+from eha.integrator import integrate
+compile_kernels()
+seconds = time.perf_counter() - started
+(asm,) = integrate.inspect_asm().values()
+print(seconds, hashlib.sha256(asm.encode()).hexdigest())
+"""
+
+QUICK_START = ["-m", "pipeline", "run", "-m", "algo=pso,gsa,psogsa"]
+
+
+def _environment(stock: bool, cache: str) -> dict[str, str]:
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache, EHA_STOCK_INLINER="1" if stock else "0")
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH", "")]))
+    return env
+
+
+def compile_once(stock: bool) -> tuple[float, str]:
+    """(s to import eha and compile a job's kernels, hash of the integrator's assembly)."""
+    with tempfile.TemporaryDirectory() as cache:
+        out = subprocess.run([sys.executable, "-c", _COMPILE], env=_environment(stock, cache), check=True,
+                             capture_output=True, text=True, cwd=ROOT).stdout.split()
+    return float(out[0]), out[1]
+
+
+def first_run_once(stock: bool) -> float:
+    """s of the quick start's ``python -m pipeline run -m algo=pso,gsa,psogsa`` in a fresh
+    clone of HEAD, with an empty numba cache."""
+    with tempfile.TemporaryDirectory() as tmp:
+        clone = Path(tmp) / "clone"
+        subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
+        env = _environment(stock, str(Path(tmp) / "numba"))
+        env["PYTHONPATH"] = str(clone)
+        started = time.perf_counter()
+        subprocess.run([sys.executable, *QUICK_START], env=env, cwd=clone, check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - started
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--first-run", action="store_true", help="time the quick start's run on a fresh clone")
+    parser.add_argument("--pairs", type=int, default=None, help="alternating stock/ours pairs (default 3, 2)")
+    args = parser.parse_args(argv)
+    pairs = args.pairs or (2 if args.first_run else 3)
+    times: dict[str, list[float]] = {"stock": [], "eha": []}
+    hashes: set[str] = set()
+    for _ in range(pairs):
+        for label in ("stock", "eha"):
+            if args.first_run:
+                times[label].append(first_run_once(label == "stock"))
+            else:
+                seconds, digest = compile_once(label == "stock")
+                times[label].append(seconds)
+                hashes.add(digest)
+            print(f"{label:>5}: {times[label][-1]:6.1f} s", flush=True)
+    if len(hashes) > 1:
+        print(f"the integrator's machine code differs between the two inliners: {sorted(hashes)}")
+        return 1
+    what = "first run on a fresh clone" if args.first_run else "import and compile"
+    for label, values in times.items():
+        print(f"{what}, {label} inliner: median {statistics.median(values):.1f} s of "
+              f"{[round(v, 1) for v in values]}")
+    if hashes:
+        print(f"integrator's assembly identical (sha256 {next(iter(hashes))[:12]})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

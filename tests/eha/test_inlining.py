@@ -1,0 +1,140 @@
+"""eha._inlining: numba's inliner with one copy memo gives the same code for less copying.
+
+Each test compiles fresh functions (new dispatchers, no cache) with ``inline="always"``
+helpers, once through numba's stock inliner and once through ours, and compares the LLVM IR
+numba generates, the results, and how many IR variables were deep-copied on the way.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numba
+import pytest
+from numba.core import inline_closurecall, ir
+
+from eha import _inlining
+
+
+def _make_kernel():
+    """A callee with a loop and branches (many blocks, many variables), inlined at three sites."""
+
+    @numba.njit(inline="always")
+    def limited(x, lo, hi):
+        return min(hi, max(lo, x))
+
+    @numba.njit(inline="always")
+    def step(x, k):
+        acc = 0.0
+        for j in range(k):
+            if x > 1.0:
+                acc += math.sqrt(x) * j
+            elif x < -1.0:
+                acc -= limited(x * j, -5.0, 5.0)
+            else:
+                acc += x * x - j
+            x = 0.5 * x + 0.1 * acc
+        return acc, x
+
+    @numba.njit
+    def kernel(x0, k):
+        a, x = step(x0, k)
+        b, x = step(x, k + 1)
+        c, x = step(-x, k + 2)
+        return a + b + c + x
+
+    return kernel
+
+
+class _CountVarCopies:
+    """Counts ``ir.Var.__deepcopy__`` calls (each copy of a scope copies all its variables)."""
+
+    def __enter__(self):
+        self.count = 0
+        self._stock = ir.Var.__deepcopy__
+
+        def counting(var, memo):
+            self.count += 1
+            return self._stock(var, memo)
+
+        ir.Var.__deepcopy__ = counting
+        return self
+
+    def __exit__(self, *exc):
+        ir.Var.__deepcopy__ = self._stock
+
+
+def _compile(applies):
+    """(LLVM IR, results, Var copies) of a fresh kernel through our inliner for the callees
+    ``applies`` accepts, or numba's stock one (``applies=None``)."""
+    try:
+        if applies is None:
+            _inlining.uninstall()
+        else:
+            assert _inlining.install(applies)
+        kernel = _make_kernel()
+        with _CountVarCopies() as copies:
+            results = [kernel(x0, k) for x0, k in [(3.0, 4), (-2.0, 6), (0.3, 5)]]
+        (llvm,) = kernel.inspect_llvm().values()
+    finally:
+        _inlining.install()  # eha's default again
+    return llvm, results, copies.count
+
+
+def _test_local(callee_ir) -> bool:
+    return callee_ir.func_id.func.__module__ == __name__
+
+
+def test_same_code_and_results_with_far_fewer_copies():
+    stock_llvm, stock_results, stock_copies = _compile(None)
+    ours_llvm, ours_results, ours_copies = _compile(_test_local)
+    assert ours_results == stock_results  # exactly
+    assert _without_names(ours_llvm) == _without_names(stock_llvm)
+    assert ours_copies * 3 < stock_copies, (ours_copies, stock_copies)
+
+
+def test_callees_outside_its_scope_take_numbas_path():
+    _, _, stock_copies = _compile(None)
+    _, _, untouched_copies = _compile(lambda callee_ir: False)
+    assert untouched_copies == stock_copies
+
+
+def test_installed_by_default_and_switched_off_by_the_environment(monkeypatch):
+    assert inline_closurecall.InlineWorker.inline_ir is not _inlining._stock_inline_ir
+    monkeypatch.setenv("EHA_STOCK_INLINER", "1")
+    try:
+        assert _inlining.install() is False
+        assert inline_closurecall.InlineWorker.inline_ir is _inlining._stock_inline_ir
+    finally:
+        monkeypatch.delenv("EHA_STOCK_INLINER")
+        assert _inlining.install() is True
+
+
+def test_the_copy_module_is_restored_after_an_inlining_that_fails():
+    @numba.njit(inline="always")
+    def bad(x):
+        return x.no_such_attribute
+
+    @numba.njit
+    def calls_bad(x):
+        return bad(x)
+
+    assert _inlining.install(lambda callee_ir: True)
+    try:
+        with pytest.raises(numba.core.errors.TypingError):
+            calls_bad(1.0)
+    finally:
+        _inlining.install()
+    assert inline_closurecall.copy is __import__("copy")
+
+
+def _without_names(llvm: str) -> str:
+    """LLVM IR without what numba numbers from process-wide counters: mangled function names
+    (a per-dispatcher id, and the string constants that hold them), block labels and the
+    version suffixes of inlined variables."""
+    llvm = re.sub(r"\s*;.*$|^source_filename = .*$", "", llvm, flags=re.M)  # comments too
+    llvm = re.sub(r"_ZN[0-9A-Za-z_$]+", "<name>", llvm)
+    llvm = re.sub(r"\[\d+ x i8\] c\"missing Environment", "[n x i8] c\"missing Environment", llvm)
+    llvm = re.sub(r"\bB\d+\b", "B#", llvm)
+    return re.sub(r"_v\d+_", "_v#_", llvm)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import importlib
 import logging
 import math
 import os
@@ -271,6 +272,7 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Sce
                   controller: eha.SlidingModeController, lock: FolderLock) -> dict[str, Any]:
     isolate = bool(cfg.runner.isolate) and isolation.fork_available()
     if isolate:
+        _import_first_use_modules(str(cfg.algo.name))
         _warm_kernels(scenario, controller)
     _freeze_heap()
     retries = int(cfg.runner.retries)
@@ -405,6 +407,19 @@ def _interrupted(exc: BaseException) -> bool:
         seen.add(id(exc))
         exc = exc.__cause__ or exc.__context__
     return False
+
+
+#: What a job's work imports on first use, beyond ``scipy.stats`` (the validation plants'
+#: Latin hypercube, every job): the baselines' libraries, by ``algo.name``.
+FIRST_USE_IMPORTS: dict[str, tuple[str, ...]] = {"de": ("scipy.optimize",), "cmaes": ("cmaes",)}
+
+
+def _import_first_use_modules(algo: str) -> None:
+    """Import, before forking, the modules the job's work imports lazily (``scipy.stats``
+    takes about 1 s, so the CLI and ``import eha.optim`` do without it): once per worker,
+    not once in every job's child."""
+    for name in ("scipy.stats", *FIRST_USE_IMPORTS.get(algo, ())):
+        importlib.import_module(name)
 
 
 _warm: set[tuple[bool, str]] = set()

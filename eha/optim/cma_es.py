@@ -30,7 +30,6 @@ Both variants are identical (there is no paper or authors' code to differ from).
 from __future__ import annotations
 
 import numpy as np
-from cmaes import CMA
 
 from ._common import FloatArray, OptionSpec, Swarm
 
@@ -55,6 +54,8 @@ class CMAES(Swarm):
     """
 
     def setup(self) -> None:
+        from cmaes import CMA  # here: cmaes imports scipy.stats, and scipy.stats takes about 1 s to import
+
         d = self.low.size
         self.width = self.high - self.low
         self.cma = CMA(mean=np.full(d, 0.5), sigma=float(self.opt["sigma0"]),  # type: ignore[arg-type]

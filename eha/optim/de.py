@@ -45,8 +45,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import differential_evolution
-from scipy.stats import qmc
 
 from ._common import FloatArray, IterationState, OptimResult, OptionSpec, Tracker, evaluate
 
@@ -80,6 +78,8 @@ class _Escape(Exception):
 def initial_population(rng: np.random.Generator, low: FloatArray, high: FloatArray, n: int) -> FloatArray:
     """``n`` Latin-hypercube points in the box (scipy's ``qmc``, which spawns its own child
     Generator from ``rng``), clipped so float rounding cannot leave it."""
+    from scipy.stats import qmc  # here: scipy.stats takes about 1 s to import; the paper's optimisers and the CLI do not need it
+
     unit = qmc.LatinHypercube(low.size, rng=rng).random(n)
     return np.clip(qmc.scale(unit, low, high), low, high)
 
@@ -124,6 +124,8 @@ def solve(
         if stop:
             raise _Escape()
         return costs
+
+    from scipy.optimize import differential_evolution
 
     converged = False
     try:

@@ -14,7 +14,6 @@ There are no constants (no options); both variants are identical.
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import qmc
 
 from ._common import FloatArray, OptionSpec, Swarm
 
@@ -25,10 +24,13 @@ class RandomSearch(Swarm):
     """Latin-hypercube samples of the box, independent from one iteration to the next."""
 
     def setup(self) -> None:
+        from scipy.stats import qmc  # here: scipy.stats takes about 1 s to import; the paper's optimisers and the CLI do not need it
+
+        self.qmc = qmc
         self.engine = qmc.LatinHypercube(self.low.size, rng=self.rng)
 
     def _sample(self) -> FloatArray:
-        return np.clip(qmc.scale(self.engine.random(self.n), self.low, self.high), self.low, self.high)
+        return np.clip(self.qmc.scale(self.engine.random(self.n), self.low, self.high), self.low, self.high)
 
     def initial_positions(self) -> FloatArray:
         return self._sample()

@@ -284,8 +284,6 @@ class TestDE(OptimiserContract):
     def test_one_batch_of_particles_per_iteration_as_scipy_counts(self, monkeypatch):
         import scipy.optimize
 
-        from eha.optim import de
-
         calls = []
         real = scipy.optimize.differential_evolution
 
@@ -294,7 +292,7 @@ class TestDE(OptimiserContract):
             calls.append((kw, res))
             return res
 
-        monkeypatch.setattr(de, "differential_evolution", spy)
+        monkeypatch.setattr(scipy.optimize, "differential_evolution", spy)  # de imports it when it runs
         sizes = []
         res = minimize(lambda X: (sizes.append(len(X)), sphere(X))[1], [[-2, 2]] * 4, "de",
                        particles=7, iterations=12, rng=0)

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from omegaconf import OmegaConf
 
 from pipeline.launch import _hydras_basic_sweeper, clean_stale, planned_sweep
@@ -142,3 +143,26 @@ print(frozen > 100_000, gc.get_freeze_count() == frozen, gc.collect() >= 2)
 def test_a_worker_freezes_its_imports_once_and_later_garbage_stays_collectable():
     out = subprocess.run([sys.executable, "-c", _FREEZE], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["True", "True", "True"]
+
+
+_FIRST_USE = """
+import json, sys
+from pipeline import job
+
+names = ("scipy.stats", "scipy.optimize", "cmaes")
+before = [name for name in names if name in sys.modules]
+job._import_first_use_modules({algo!r})
+print(json.dumps([before, [name for name in names if name in sys.modules]]))
+"""
+
+
+@pytest.mark.parametrize("algo, needed", [("pso", {"scipy.stats"}), ("de", {"scipy.stats", "scipy.optimize"}),
+                                          ("cmaes", {"scipy.stats", "cmaes"})])
+def test_a_worker_imports_what_its_jobs_import_lazily_before_forking(algo, needed):
+    # the pipeline's import leaves scipy.stats (1 s) and the baselines' libraries out; a worker
+    # imports them before forking a job's child, which would otherwise import them every time
+    out = subprocess.run([sys.executable, "-c", _FIRST_USE.format(algo=algo)], capture_output=True, text=True,
+                         check=True).stdout
+    before, after = json.loads(out)
+    assert before == []
+    assert needed <= set(after)

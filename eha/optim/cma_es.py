@@ -54,7 +54,7 @@ class CMAES(Swarm):
     """
 
     def setup(self) -> None:
-        from cmaes import CMA  # here: cmaes imports scipy.stats, and scipy.stats takes about 1 s to import
+        from cmaes import CMA  # here: it imports scipy.stats, 1 s, which most runs do not use
 
         d = self.low.size
         self.width = self.high - self.low

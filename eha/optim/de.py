@@ -78,7 +78,7 @@ class _Escape(Exception):
 def initial_population(rng: np.random.Generator, low: FloatArray, high: FloatArray, n: int) -> FloatArray:
     """``n`` Latin-hypercube points in the box (scipy's ``qmc``, which spawns its own child
     Generator from ``rng``), clipped so float rounding cannot leave it."""
-    from scipy.stats import qmc  # here: scipy.stats takes about 1 s to import; the paper's optimisers and the CLI do not need it
+    from scipy.stats import qmc  # here: it takes 1 s to import, and most runs do not use it
 
     unit = qmc.LatinHypercube(low.size, rng=rng).random(n)
     return np.clip(qmc.scale(unit, low, high), low, high)

@@ -24,13 +24,14 @@ class RandomSearch(Swarm):
     """Latin-hypercube samples of the box, independent from one iteration to the next."""
 
     def setup(self) -> None:
-        from scipy.stats import qmc  # here: scipy.stats takes about 1 s to import; the paper's optimisers and the CLI do not need it
+        from scipy.stats import qmc  # here: it takes 1 s to import, and most runs do not use it
 
-        self.qmc = qmc
         self.engine = qmc.LatinHypercube(self.low.size, rng=self.rng)
 
     def _sample(self) -> FloatArray:
-        return np.clip(self.qmc.scale(self.engine.random(self.n), self.low, self.high), self.low, self.high)
+        from scipy.stats import qmc
+
+        return np.clip(qmc.scale(self.engine.random(self.n), self.low, self.high), self.low, self.high)
 
     def initial_positions(self) -> FloatArray:
         return self._sample()

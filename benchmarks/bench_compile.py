@@ -6,7 +6,7 @@ an empty numba cache.
     python benchmarks/bench_compile.py --first-run   # the quick start's run on a fresh clone, 2 pairs
 
 The kernels' machine code must be the same both ways; the benchmark compares the integrator's
-assembly and stops if it differs.
+assembly (up to the counter in its mangled name) and fails if it differs.
 """
 
 from __future__ import annotations
@@ -23,13 +23,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 _COMPILE = """
-import hashlib, time
+import hashlib, re, time
 started = time.perf_counter()
 from eha.simulator import compile_kernels
 from eha.integrator import integrate
 compile_kernels()
 seconds = time.perf_counter() - started
 (asm,) = integrate.inspect_asm().values()
+asm = re.sub(r"B[0-9]+v[0-9]+B", "BvB", asm)  # the mangled names' counter of function identities
 print(seconds, hashlib.sha256(asm.encode()).hexdigest())
 """
 

@@ -1,34 +1,43 @@
-"""Compile time: numba's inliner copies a callee's IR with one deep copy per block; we give it one.
+"""Compile time: numba's inliner, made to copy and re-derive less for the kernels' helpers.
 
-Every ``inline="always"`` call site makes numba's ``InlineWorker.inline_ir`` copy the callee's
-IR twice, each time block by block with a fresh ``copy.deepcopy`` memo. Every variable refers to
-the function's scope, which holds every variable, so each block's copy copies the whole scope
-again: the cost grows with blocks x variables, and the integrator's closed loop, inlined at
-five sites with its helpers inlined into it, spent about a third of its compile time in
-``deepcopy`` (10.6 of 31.5 s, numba 0.68; numba/numba#8989 and #9204 describe the same cost).
+Every ``inline="always"`` call site makes numba's ``InlineWorker`` run the untyped pipeline on
+the callee again (``run_untyped_passes``, which inlines the callee's own helpers the same way),
+then copy the resulting IR twice in ``inline_ir``, each time block by block with a fresh
+``copy.deepcopy`` memo. Every variable refers to the function's scope, which holds every
+variable, so each block's copy copies the whole scope again: the cost grows with blocks x
+variables. The integrator's closed loop, inlined at five sites with its helpers inlined into it,
+spent about a third of its compile time in ``deepcopy`` (10.6 of 31.5 s, numba 0.68;
+numba/numba#8989 and #9204 describe the same cost).
 
-:func:`install` makes the two copies of one ``inline_ir`` call share one memo, so that the
-scope and the objects the blocks share are copied once, as they are shared once in the callee.
-The copy has the same structure as the original (the stock copy splits the shared scope into
-equal copies, which numba then merges back by equality), the inlined code is the same, and so
-is the machine code: ``tests/eha/test_pinned.py`` holds the kernels' results to the last bit.
-Only callees defined in ``eha`` get this; any other code compiled in the process goes through
-numba's own path. ``EHA_STOCK_INLINER=1`` switches it off (``benchmarks/bench_compile.py``
-times both).
+:func:`install` changes two things, for callees defined in ``eha`` only (any other code
+compiled in the process goes through numba's own path):
+
+* the copies of one ``inline_ir`` call share one memo, so that the scope and the objects the
+  blocks share are copied once, as they are shared once in the callee (the stock copy splits
+  the shared scope into equal copies, which numba then merges back by equality);
+* a callee's untyped IR is derived once per process (and per compiler flags) and handed to
+  every site, which copies it before changing anything, as it does a fresh one.
+
+The inlined code is the same, and so is the machine code (the integrator's assembly, up to the
+counter numba puts in a function's mangled name); ``tests/eha/test_pinned.py`` holds the
+kernels' results to the last bit. ``EHA_STOCK_INLINER=1`` switches both off
+(``benchmarks/bench_compile.py`` times both ways).
 """
 
 from __future__ import annotations
 
 import copy
 import os
-from types import ModuleType
+import weakref
+from types import FunctionType, ModuleType
 from typing import Any, Callable
 
 from numba.core import inline_closurecall
 
-# the unwrapped method also when this module is imported again
-_stock_inline_ir = getattr(inline_closurecall.InlineWorker.inline_ir, "__wrapped__",
-                           inline_closurecall.InlineWorker.inline_ir)
+_Worker = inline_closurecall.InlineWorker
+# the unwrapped methods also when this module is imported again
+_stock_inline_ir = getattr(_Worker.inline_ir, "__wrapped__", _Worker.inline_ir)
+_stock_run_untyped_passes = getattr(_Worker.run_untyped_passes, "__wrapped__", _Worker.run_untyped_passes)
 
 
 class _OneMemo(ModuleType):
@@ -46,14 +55,14 @@ class _OneMemo(ModuleType):
         return getattr(copy, name)
 
 
-def _defined_in_eha(callee_ir: Any) -> bool:
-    module = getattr(getattr(callee_ir.func_id, "func", None), "__module__", "") or ""
+def _defined_in_eha(func: FunctionType) -> bool:
+    module = getattr(func, "__module__", "") or ""
     return module == "eha" or module.startswith("eha.")
 
 
-def _make_inline_ir(applies: Callable[[Any], bool]) -> Callable:
+def _make_inline_ir(applies: Callable[[FunctionType], bool]) -> Callable:
     def inline_ir(self, caller_ir, block, i, callee_ir, callee_freevars, arg_typs=None):
-        if not applies(callee_ir):
+        if not applies(getattr(callee_ir.func_id, "func", None)):
             return _stock_inline_ir(self, caller_ir, block, i, callee_ir, callee_freevars, arg_typs=arg_typs)
         # numba compiles under its global compiler lock, so no other thread sees the swap
         inline_closurecall.copy = _OneMemo()
@@ -66,20 +75,42 @@ def _make_inline_ir(applies: Callable[[Any], bool]) -> Callable:
     return inline_ir
 
 
-def install(applies: Callable[[Any], bool] = _defined_in_eha) -> bool:
-    """Route numba's inlining of the callees ``applies`` accepts (a callee's function IR ->
-    bool; default: functions defined in ``eha``) through one shared copy memo. Returns whether
-    it is installed: not with ``EHA_STOCK_INLINER=1``, nor where numba's inliner no longer
-    copies through the ``copy`` module this replaces."""
+def _make_run_untyped_passes(applies: Callable[[FunctionType], bool]) -> Callable:
+    derived: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def run_untyped_passes(self, func, enable_ssa=False):
+        if self.locals or self.flags is None or not applies(func):
+            return _stock_run_untyped_passes(self, func, enable_ssa)
+        # the stock method sets the caller's flag before it runs; the IR depends on the others
+        # (numba's own hash of its flags covers their names only)
+        flags = tuple(sorted((k, repr(v)) for k, v in self.flags.values().items() if k != "enable_ssa"))
+        by_flags = derived.setdefault(func, {})
+        key = (enable_ssa, flags)
+        if key not in by_flags:
+            by_flags[key] = _stock_run_untyped_passes(self, func, enable_ssa)
+        self.flags.enable_ssa = enable_ssa
+        return by_flags[key]
+
+    run_untyped_passes.__wrapped__ = _stock_run_untyped_passes
+    return run_untyped_passes
+
+
+def install(applies: Callable[[FunctionType], bool] = _defined_in_eha) -> bool:
+    """Inline the callees ``applies`` accepts (a Python function -> bool; default: the ones
+    defined in ``eha``) with one copy memo per site and their untyped IR derived once. Returns
+    whether it is installed: not with ``EHA_STOCK_INLINER=1``, nor where numba's inliner no
+    longer copies through the ``copy`` module this replaces."""
     uninstall()
     if os.environ.get("EHA_STOCK_INLINER", "") not in ("", "0"):
         return False
     if getattr(inline_closurecall, "copy", None) is not copy:
         return False
-    inline_closurecall.InlineWorker.inline_ir = _make_inline_ir(applies)
+    _Worker.inline_ir = _make_inline_ir(applies)
+    _Worker.run_untyped_passes = _make_run_untyped_passes(applies)
     return True
 
 
 def uninstall() -> None:
     """numba's own inliner again."""
-    inline_closurecall.InlineWorker.inline_ir = _stock_inline_ir
+    _Worker.inline_ir = _stock_inline_ir
+    _Worker.run_untyped_passes = _stock_run_untyped_passes

@@ -1,8 +1,10 @@
-"""eha._inlining: numba's inliner with one copy memo gives the same code for less copying.
+"""eha._inlining: numba's inliner, with one copy memo per site and each callee's untyped IR
+derived once, gives the same code for less work.
 
 Each test compiles fresh functions (new dispatchers, no cache) with ``inline="always"``
 helpers, once through numba's stock inliner and once through ours, and compares the LLVM IR
-numba generates, the results, and how many IR variables were deep-copied on the way.
+numba generates, the results, how many IR variables were deep-copied and how many times the
+untyped pipeline ran on a callee.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import re
 
 import numba
 import pytest
-from numba.core import inline_closurecall, ir
+from numba.core import bytecode, inline_closurecall, ir
 
 from eha import _inlining
 
@@ -47,57 +49,64 @@ def _make_kernel():
     return kernel
 
 
-class _CountVarCopies:
-    """Counts ``ir.Var.__deepcopy__`` calls (each copy of a scope copies all its variables)."""
+class _Count:
+    """Counts the calls of ``owner.name`` whose first argument ``counts``."""
+
+    def __init__(self, owner, name, counts=lambda first: True):
+        self.owner, self.name, self.counts, self.count = owner, name, counts, 0
 
     def __enter__(self):
-        self.count = 0
-        self._stock = ir.Var.__deepcopy__
+        self._stock = getattr(self.owner, self.name)
 
-        def counting(var, memo):
-            self.count += 1
-            return self._stock(var, memo)
+        def counting(*args, **kwargs):
+            self.count += bool(self.counts(args[0]))
+            return self._stock(*args, **kwargs)
 
-        ir.Var.__deepcopy__ = counting
+        setattr(self.owner, self.name, counting)
         return self
 
     def __exit__(self, *exc):
-        ir.Var.__deepcopy__ = self._stock
+        setattr(self.owner, self.name, self._stock)
 
 
 def _compile(applies):
-    """(LLVM IR, results, Var copies) of a fresh kernel through our inliner for the callees
-    ``applies`` accepts, or numba's stock one (``applies=None``)."""
+    """(LLVM IR, results, Var copies, untyped pipeline runs on callees) of a fresh kernel
+    through our inliner for the callees ``applies`` accepts, or numba's stock one
+    (``applies=None``)."""
     try:
         if applies is None:
             _inlining.uninstall()
         else:
             assert _inlining.install(applies)
         kernel = _make_kernel()
-        with _CountVarCopies() as copies:
+        # a callee's bytecode is read once per derivation of its untyped IR
+        with (_Count(ir.Var, "__deepcopy__") as copies,
+              _Count(bytecode.FunctionIdentity, "from_function", lambda f: f.__name__ in ("step", "limited")) as read):
             results = [kernel(x0, k) for x0, k in [(3.0, 4), (-2.0, 6), (0.3, 5)]]
         (llvm,) = kernel.inspect_llvm().values()
     finally:
         _inlining.install()  # eha's default again
-    return llvm, results, copies.count
+    return llvm, results, copies.count, read.count
 
 
-def _test_local(callee_ir) -> bool:
-    return callee_ir.func_id.func.__module__ == __name__
+def _test_local(func) -> bool:
+    return func.__module__ == __name__
 
 
-def test_same_code_and_results_with_far_fewer_copies():
-    stock_llvm, stock_results, stock_copies = _compile(None)
-    ours_llvm, ours_results, ours_copies = _compile(_test_local)
+def test_same_code_and_results_with_far_fewer_copies_and_derivations():
+    stock_llvm, stock_results, stock_copies, stock_derived = _compile(None)
+    ours_llvm, ours_results, ours_copies, ours_derived = _compile(_test_local)
     assert ours_results == stock_results  # exactly
     assert _without_names(ours_llvm) == _without_names(stock_llvm)
     assert ours_copies * 3 < stock_copies, (ours_copies, stock_copies)
+    # step is inlined at three sites and limited into each of them: 3 + 3 derivations; once each
+    assert (stock_derived, ours_derived) == (6, 2)
 
 
 def test_callees_outside_its_scope_take_numbas_path():
-    _, _, stock_copies = _compile(None)
-    _, _, untouched_copies = _compile(lambda callee_ir: False)
-    assert untouched_copies == stock_copies
+    _, _, stock_copies, stock_derived = _compile(None)
+    _, _, untouched_copies, untouched_derived = _compile(lambda func: False)
+    assert (untouched_copies, untouched_derived) == (stock_copies, stock_derived)
 
 
 def test_installed_by_default_and_switched_off_by_the_environment(monkeypatch):
@@ -131,10 +140,12 @@ def test_the_copy_module_is_restored_after_an_inlining_that_fails():
 
 def _without_names(llvm: str) -> str:
     """LLVM IR without what numba numbers from process-wide counters: mangled function names
-    (a per-dispatcher id, and the string constants that hold them), block labels and the
-    version suffixes of inlined variables."""
+    (a per-dispatcher id, and the string constants that hold them), the numbers in block labels
+    and value names (its counters of blocks and variables), so that what is left is the
+    instructions, their operands' roles and the constants."""
     llvm = re.sub(r"\s*;.*$|^source_filename = .*$", "", llvm, flags=re.M)  # comments too
     llvm = re.sub(r"_ZN[0-9A-Za-z_$]+", "<name>", llvm)
     llvm = re.sub(r"\[\d+ x i8\] c\"missing Environment", "[n x i8] c\"missing Environment", llvm)
-    llvm = re.sub(r"\bB\d+\b", "B#", llvm)
-    return re.sub(r"_v\d+_", "_v#_", llvm)
+    llvm = re.sub(r"\bB\d+", "B#", llvm)  # block labels
+    # value names: numbers from numba's counters, and as many version suffixes as renames
+    return re.sub(r"[%@][\w.$\"-]+", lambda name: re.sub(r"(\.?\d+)+", "#", name.group()), llvm)

@@ -11,8 +11,9 @@
 # are frozen with them: their inputs are in the cache of the machine that ran the sweeps, not in
 # a clone, and a stage whose input is missing stops even `dvc repro --dry` (treeverse/dvc#9021).
 # `dvc status` does not compare a frozen stage's code deps; `dvc repro` does not run it. To
-# rebuild everything from scratch (or after `dvc pull` from a remote that has the sweeps):
-#   dvc unfreeze grid disturbances fair robustness baselines tables figures report && dvc repro
+# rebuild everything from scratch (or after `dvc pull` from a remote that has the sweeps), delete
+# the `frozen: true` lines (`dvc unfreeze` cannot rewrite templated stages, treeverse/dvc#6070):
+#   sed -i '/^    frozen: true/d' dvc.yaml && dvc repro
 stages:
   grid:
     frozen: true  # see the note above `stages:`

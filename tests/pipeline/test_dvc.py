@@ -98,3 +98,31 @@ def test_dvc_exp_run_on_the_smoke_stage_shows_the_changed_parameter_and_metric(c
     assert "table3_median_sse" in params
     diff = _dvc(["params", "diff", "HEAD", "short", "--json"], clone)
     assert diff.returncode == 0 and "smoke.duration" in diff.stdout, diff.stdout + diff.stderr
+
+
+FROZEN = ("grid", "disturbances", "fair", "robustness", "baselines", "tables", "figures", "report")
+
+
+def _readme_rebuild_recipe() -> str:
+    """The README's command that unfreezes the stages and reproduces them."""
+    readme = (ROOT / "README.md").read_text()
+    (line,) = [line for line in readme.splitlines() if "frozen: true/d" in line and line.endswith("&& dvc repro")]
+    return line
+
+
+def test_the_readmes_rebuild_recipe_unfreezes_every_frozen_stage(tmp_path):
+    # dvc unfreeze refuses templated stages ("cannot dump a parametrized stage"); the recipe
+    # edits dvc.yaml instead. Its first half, on a clone; then dvc would run the sweeps.
+    where = tmp_path / "repo"
+    subprocess.run(["git", "clone", "--quiet", str(ROOT), str(where)], check=True, env=_env())
+    before = _dvc(["repro", "--dry", *FROZEN[:5]], where)
+    assert before.returncode == 0 and "Running stage" not in before.stdout, before.stdout + before.stderr
+
+    unfreeze = _readme_rebuild_recipe().removesuffix("&& dvc repro").strip()
+    subprocess.run(["bash", "-c", unfreeze], cwd=where, check=True, env=_env())
+    assert "frozen: true" not in "".join(line.split("#")[0] for line in (where / "dvc.yaml").open())
+    stages = _dvc(["stage", "list", "--name-only"], where)
+    assert stages.returncode == 0 and set(FROZEN) <= set(stages.stdout.split()), stages.stdout + stages.stderr
+    after = _dvc(["repro", "--dry", *FROZEN[:5]], where)
+    assert after.returncode == 0, after.stdout + after.stderr
+    assert {f"Running stage '{name}'" for name in FROZEN[:5]} <= set(after.stdout.replace(":", "").splitlines())

@@ -81,11 +81,11 @@ def _make_run_untyped_passes(applies: Callable[[FunctionType], bool]) -> Callabl
     def run_untyped_passes(self, func, enable_ssa=False):
         if self.locals or self.flags is None or not applies(func):
             return _stock_run_untyped_passes(self, func, enable_ssa)
-        # the stock method sets the caller's flag before it runs; the IR depends on the others
-        # (numba's own hash of its flags covers their names only)
+        # per target and flags (numba's own hash of its flags covers their names only); the
+        # stock method sets the caller's enable_ssa to the argument before it runs
         flags = tuple(sorted((k, repr(v)) for k, v in self.flags.values().items() if k != "enable_ssa"))
         by_flags = derived.setdefault(func, {})
-        key = (enable_ssa, flags)
+        key = (id(self.targetctx), enable_ssa, flags)
         if key not in by_flags:
             by_flags[key] = _stock_run_untyped_passes(self, func, enable_ssa)
         self.flags.enable_ssa = enable_ssa

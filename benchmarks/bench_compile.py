@@ -37,10 +37,10 @@ print(seconds, hashlib.sha256(asm.encode()).hexdigest())
 QUICK_START = ["-m", "pipeline", "run", "-m", "algo=pso,gsa,psogsa"]
 
 
-def _environment(stock: bool, cache: str) -> dict[str, str]:
-    env = dict(os.environ, NUMBA_CACHE_DIR=cache, EHA_STOCK_INLINER="1" if stock else "0")
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH", "")]))
-    return env
+def _environment(stock: bool, cache: str, code: Path = ROOT) -> dict[str, str]:
+    """The environment of a run of ``code``'s eha with an empty numba ``cache``."""
+    return dict(os.environ, NUMBA_CACHE_DIR=cache, EHA_STOCK_INLINER="1" if stock else "0",
+                PYTHONPATH=os.pathsep.join(filter(None, [str(code), os.environ.get("PYTHONPATH", "")])))
 
 
 def compile_once(stock: bool) -> tuple[float, str]:
@@ -57,8 +57,7 @@ def first_run_once(stock: bool) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         clone = Path(tmp) / "clone"
         subprocess.run(["git", "clone", "-q", str(ROOT), str(clone)], check=True)
-        env = _environment(stock, str(Path(tmp) / "numba"))
-        env["PYTHONPATH"] = str(clone)
+        env = _environment(stock, str(Path(tmp) / "numba"), clone)
         started = time.perf_counter()
         subprocess.run([sys.executable, *QUICK_START], env=env, cwd=clone, check=True,
                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

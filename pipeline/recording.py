@@ -338,7 +338,9 @@ def thin_indices(t: np.ndarray, y: np.ndarray, tol: float | Sequence[float]) -> 
         raise ValueError("t must be strictly increasing")
     finite = np.isfinite(y2).all(axis=1)
     cols = np.ascontiguousarray(y2.T)
-    tols = np.ascontiguousarray(tols)
+    # a writable copy: a read-only view (what broadcast_to gives for one tolerance per column)
+    # is another signature to numba, which a job's child would load from the cache again
+    tols = np.array(tols, dtype=float)
     if finite.all():
         return _thin_run(t, cols, tols, 0, len(t))
     keep = [np.flatnonzero(~finite)]

@@ -12,6 +12,7 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -332,6 +333,28 @@ def test_thin_indices_bounds_the_error_everywhere():
     assert list(thin_indices(t[:1], t[:1], 0.1)) == [0]
     with pytest.raises(ValueError, match="strictly increasing"):
         thin_indices(np.zeros(3), np.zeros(3), 0.1)
+
+
+def test_a_jobs_trajectory_thins_with_the_kernel_compile_thinning_made_ready(tmp_path):
+    # a sweep's worker calls compile_thinning before forking each job's child: the child's
+    # log_trajectory must find that compiled signature, not load another one from the cache
+    code = f"""
+import sys
+import eha
+from pipeline import recording
+recording.compile_thinning()
+ready = list(recording._thin_run.signatures)
+scenario, controller = eha.Scenario(duration=0.5), eha.CSMC()
+traj = eha.simulate(scenario, controller, controller.bounds_array().mean(axis=1))
+with recording.JobRecorder({str(tmp_path / 'job.rrd')!r}, recording_name='job',
+                           gain_names=controller.gain_names, bounds=controller.bounds_array()) as rec:
+    rec.log_trajectory({{name: getattr(traj, name) for name in ('t', *recording.TRAJECTORY_SERIES)}})
+    rec.close()
+added = [s for s in recording._thin_run.signatures if s not in ready]
+sys.exit(f'log_trajectory needed another signature: {{added}}' if added else 0)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 def test_thin_indices_keeps_non_finite_samples_and_gaps():

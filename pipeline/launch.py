@@ -21,8 +21,8 @@ choices once (:class:`SweepConfigLoader`) instead of composing every job whole.
 from __future__ import annotations
 
 import contextlib
-import copy
 import os
+import pickle
 import time
 import uuid
 from collections.abc import Iterator, Sequence
@@ -54,7 +54,7 @@ class _WorkerCache:
     the overrides parsed so far."""
 
     launch: str | None = None
-    composed: dict[tuple[Any, ...], DictConfig] = field(default_factory=dict)
+    composed: dict[tuple[Any, ...], bytes] = field(default_factory=dict)  # pickled
     repositories: dict[tuple[Any, ...], IConfigRepository] = field(default_factory=dict)
     parsed: dict[str, Override] = field(default_factory=dict)
 
@@ -136,9 +136,10 @@ class SweepConfigLoader(ConfigLoaderImpl):
         composed, values = split_overrides(parsed, is_group=cache.repositories[where].group_exists)
         key = (config_name, tuple(o.input_line for o in composed))
         if key not in cache.composed:
-            cache.composed[key] = self.load_configuration(config_name=config_name, overrides=list(key[1]),
-                                                          run_mode=RunMode.RUN)
-        cfg = copy.deepcopy(cache.composed[key])
+            cache.composed[key] = pickle.dumps(self.load_configuration(
+                config_name=config_name, overrides=list(key[1]), run_mode=RunMode.RUN))
+        # a job's own copy: unpickling the composition takes 1.5 ms where a deep copy takes 12
+        cfg = pickle.loads(cache.composed[key])
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there

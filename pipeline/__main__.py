@@ -34,7 +34,8 @@ from . import sweep  # noqa: E402
 from .config import register_schemas  # noqa: E402
 from .io import is_storage_error, storage_message  # noqa: E402
 from .isolation import LAUNCHER_HOST_ENV, LAUNCHER_PID_ENV, launcher_is_local  # noqa: E402
-from .launch import clean_stale, compile_kernels, planned_sweep  # noqa: E402
+from .launch import (clean_stale, compile_kernels, launch_takes_workers, planned_sweep, start_workers,  # noqa: E402
+                     stop_workers)
 from .locks import FolderBusy, FolderLock  # noqa: E402
 from .progress import ProgressMonitor  # noqa: E402
 
@@ -162,16 +163,26 @@ def _launch(app, command: str, args: list[str]) -> int:
     if any(a in ("--help", "-h", "--hydra-help", "--info", "--cfg", "-c", "--resolve", "--package", "-p",
                  "--shell-completion", "-sc") for a in args):
         return _passthrough(app, command, args)
+    if command == "run":
+        # before the plan: a sweep's workers start during it (pipeline/launch.py), and inherit this
+        os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach the code below instead of being printed
+        os.environ[LAUNCHER_PID_ENV] = str(os.getpid())
+        os.environ[LAUNCHER_HOST_ENV] = socket.gethostname()
     try:
-        p = sweep.plan(command, args)
+        p = sweep.plan(command, args, on_launcher=start_workers if command == "run" else None)
     except sweep.PlanError as exc:
+        stop_workers()
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if command == "evaluate":
         return _passthrough(app, command, args)
-    os.environ["HYDRA_FULL_ERROR"] = "1"  # errors reach the code below instead of being printed
-    os.environ[LAUNCHER_PID_ENV] = str(os.getpid())
-    os.environ[LAUNCHER_HOST_ENV] = socket.gethostname()
+    try:
+        return _launch_planned(app, command, args, p)
+    finally:
+        stop_workers()  # workers the launch did not take: it ended early, or had no job to run
+
+
+def _launch_planned(app, command: str, args: list[str], p: sweep.Plan) -> int:
     started, since = time.perf_counter(), time.time()
     with contextlib.ExitStack() as stack:
         try:
@@ -190,6 +201,8 @@ def _launch(app, command: str, args: list[str]) -> int:
         if p.multirun:
             clean_stale(p, up_to_date_only=True)
             compile_kernels(p)
+            if p.skipped < len(p.jobs):
+                launch_takes_workers()
         status = _launch_rounds(app, command, args, p)
     if status is not None:
         return status

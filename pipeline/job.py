@@ -414,10 +414,10 @@ def _interrupted(exc: BaseException) -> bool:
 FIRST_USE_IMPORTS: dict[str, tuple[str, ...]] = {"de": ("scipy.optimize",), "cmaes": ("cmaes",)}
 
 
-def _import_first_use_modules(algo: str) -> None:
+def _import_first_use_modules(algo: str | None) -> None:
     """Import, before forking, the modules the job's work imports lazily (``scipy.stats``
     takes about 1 s, so the CLI and ``import eha.optim`` do without it): once per worker,
-    not once in every job's child."""
+    not once in every job's child. ``algo`` None: only those every job needs."""
     for name in ("scipy.stats", *FIRST_USE_IMPORTS.get(algo, ())):
         importlib.import_module(name)
 

@@ -25,7 +25,7 @@ import os
 import pickle
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -200,6 +200,71 @@ def compile_kernels(plan: Plan) -> None:
         from .recording import compile_thinning
 
         compile_thinning()
+
+
+#: The worker pool :func:`start_workers` started, until the launch takes it over, and the
+#: futures of its workers' preparation (each gives the worker's pid).
+_started: Any = None
+_preparing: list[Any] = []
+
+
+def start_workers(launcher: Mapping[str, Any]) -> None:
+    """Start the workers of Hydra's joblib launcher now, each importing what a job imports.
+
+    They start while this process plans the sweep, takes its locks, loads the kernels and
+    starts Hydra's app (5-7 s for the paper's grid before the launcher's first job), instead of
+    after it: a worker's start and imports take 3-4 s more before its first job. The launch
+    then gets these processes, since joblib reuses a worker pool of the same settings.
+    ``launcher`` is the sweep's ``hydra.launcher``; nothing is started for another launcher,
+    for ``n_jobs: 1`` (joblib runs the jobs in this process) or if its settings do not resolve.
+    """
+    global _started
+    if launcher.get("_target_") != JOBLIB_LAUNCHER or _started is not None:
+        return
+    from hydra_plugins.hydra_joblib_launcher._core import process_joblib_cfg
+    from joblib import Parallel
+    from joblib._parallel_backends import LokyBackend
+
+    try:
+        # the launcher's own steps (JoblibLauncher's keyword arguments, then _core.launch)
+        settings = {key: value for key, value in OmegaConf.to_container(launcher, resolve=True).items()
+                    if key != "_target_"}
+        settings["backend"] = "loky"
+        process_joblib_cfg(settings)
+        with Parallel(**settings) as parallel:
+            if not isinstance(parallel._backend, LokyBackend):
+                return
+            pool = parallel._backend._workers
+            _preparing[:] = [pool.submit(_prepare_worker) for _ in range(pool._max_workers)]
+    except Exception:  # noqa: BLE001 - an early start is an optimisation; the launch starts its own
+        return
+    _started = pool
+
+
+def stop_workers() -> None:
+    """Stop, at once, the workers :func:`start_workers` started for a launch that will not run
+    (a bad override, a busy folder, every job up to date); nothing once the launch ran."""
+    global _started
+    if _started is not None:
+        _started.shutdown(wait=False, kill_workers=True)
+        _started = None
+        _preparing.clear()
+
+
+def launch_takes_workers() -> None:
+    """The launch is about to run: the workers :func:`start_workers` started are its now."""
+    global _started
+    _started = None
+    _preparing.clear()
+
+
+def _prepare_worker() -> int:
+    """In a worker process: import the modules a job runs (about 2.6 s), before its first job."""
+    import hydra_plugins.hydra_joblib_launcher._core  # noqa: F401 - the task joblib unpickles
+    from . import callbacks, job, recording  # noqa: F401
+
+    job._import_first_use_modules(None)
+    return os.getpid()
 
 
 def clean_stale(plan: Plan, *, up_to_date_only: bool, wait: float = 0.0) -> None:

@@ -225,8 +225,11 @@ def _expand(overrides: list[str]) -> list[list[str]]:
     return [list(job) for job in jobs]
 
 
-def plan(command: str, args: list[str]) -> Plan:
+def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], None] | None = None) -> Plan:
     """Compose and validate every job that ``python -m pipeline <command> <args>`` would run.
+
+    ``on_launcher``, for a sweep, is called with its ``hydra.launcher`` as soon as the sweep's
+    first composition gives it, before its jobs are composed (the CLI starts the workers there).
 
     Raises
     ------
@@ -246,6 +249,8 @@ def plan(command: str, args: list[str]) -> Plan:
         _check_launcher(base)
         if not multirun and len(fixed) != len(overrides):
             raise PlanError("sweep values (a,b or range()) need -m: python -m pipeline run -m ...")
+        if multirun and on_launcher is not None:
+            on_launcher(base.hydra.launcher)
         params = base.hydra.sweeper.get("params")
         sweep_params = OmegaConf.to_container(params, resolve=False) if params else {}
         preset = [f"{k}={v}" for k, v in sweep_params.items()] if multirun else []

@@ -166,3 +166,81 @@ def test_a_worker_imports_what_its_jobs_import_lazily_before_forking(algo, neede
     before, after = json.loads(out)
     assert before == []
     assert needed <= set(after)
+
+
+
+_EARLY_WORKERS = """
+import json, os, sys
+from hydra.utils import instantiate
+from joblib import Parallel, delayed
+from hydra_plugins.hydra_joblib_launcher._core import process_joblib_cfg
+from pipeline import launch, sweep
+from pipeline.config import register_schemas
+
+register_schemas()
+base = sweep._compose("config", [])
+launch.start_workers(base.hydra.launcher)
+prepared = sorted(future.result() for future in launch._preparing)
+started = sorted(launch._started._processes)
+# what Hydra's joblib launcher then does (JoblibLauncher's keyword arguments, _core.launch)
+settings = instantiate(base.hydra.launcher).joblib
+settings["backend"] = "loky"
+process_joblib_cfg(settings)
+used = Parallel(**settings)(delayed(lambda: (os.getpid(), "scipy.stats" in sys.modules))() for _ in range(8))
+print(json.dumps([prepared, started, sorted({pid for pid, _ in used}), all(ready for _, ready in used)]))
+"""
+
+
+def test_the_workers_started_during_planning_are_the_ones_the_launch_uses():
+    # started with the sweep's launcher settings, the pool is the one joblib hands Hydra's
+    # launcher: its jobs run in these processes, their imports done, not in a second pool
+    out = subprocess.run([sys.executable, "-c", _EARLY_WORKERS], capture_output=True, text=True, check=True).stdout
+    prepared, started, used, imported = json.loads(out.splitlines()[-1])
+    assert len(started) == 2 and set(prepared) <= set(started)
+    assert set(used) <= set(started) and imported
+
+
+_NO_WORKERS = """
+from pipeline import launch, sweep
+from pipeline.config import register_schemas
+
+register_schemas()
+launch.start_workers(sweep._compose("config", [{override!r}]).hydra.launcher)
+print(launch._started is None and launch._preparing == [])
+"""
+
+
+@pytest.mark.parametrize("override", ["hydra/launcher=basic", "hydra.launcher.n_jobs=1"])
+def test_no_workers_start_for_a_launcher_that_runs_its_jobs_in_this_process(override):
+    out = subprocess.run([sys.executable, "-c", _NO_WORKERS.format(override=override)], capture_output=True,
+                         text=True, check=True).stdout
+    assert out.split()[-1] == "True"
+
+
+_REFUSED_SWEEP = """
+from pipeline import __main__ as cli, launch
+
+started = []
+start = launch.start_workers
+
+
+def start_and_keep(launcher):
+    start(launcher)
+    started.append(launch._started)
+
+
+cli.start_workers = start_and_keep
+status = cli.main(["run", "-m", "algo=pso,nope", "particles=2", "iterations=2"])
+(pool,) = started
+for process in list(pool._processes.values()):
+    process.join(timeout=20)
+print(status, pool is not None, launch._started is None, any(p.is_alive() for p in pool._processes.values()))
+"""
+
+
+def test_a_sweep_refused_after_its_workers_started_stops_them():
+    # the launcher's settings come with the sweep's first composition, a bad value of a later
+    # job after it: the workers started in between are stopped, not left to the exit
+    proc = subprocess.run([sys.executable, "-c", _REFUSED_SWEEP], capture_output=True, text=True)
+    assert "nope" in proc.stderr and "pso" in proc.stderr, proc.stderr
+    assert proc.stdout.split() == ["2", "True", "True", "False"], proc.stdout + proc.stderr

@@ -21,8 +21,9 @@ choices once (:class:`SweepConfigLoader`) instead of composing every job whole.
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
-import pickle
+import sys
 import time
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
@@ -54,7 +55,7 @@ class _WorkerCache:
     the overrides parsed so far."""
 
     launch: str | None = None
-    composed: dict[tuple[Any, ...], bytes] = field(default_factory=dict)  # pickled
+    composed: dict[tuple[Any, ...], DictConfig] = field(default_factory=dict)
     repositories: dict[tuple[Any, ...], IConfigRepository] = field(default_factory=dict)
     parsed: dict[str, Override] = field(default_factory=dict)
 
@@ -112,8 +113,10 @@ class SweepConfigLoader(ConfigLoaderImpl):
         """The config of one job of the sweep, as :meth:`ConfigLoaderImpl.load_sweep_config`."""
         try:
             return self._load_from_cache(master_config, list(sweep_overrides))
-        except Exception:  # noqa: BLE001 - Hydra's own composition raises what it raises
-            return super().load_sweep_config(master_config, list(sweep_overrides))
+        except Exception as exc:  # noqa: BLE001 - Hydra's own composition raises what it raises
+            cfg = super().load_sweep_config(master_config, list(sweep_overrides))
+            _fallback_warning(exc)  # this path failed where Hydra's did not: say so, once
+            return cfg
 
     def _load_from_cache(self, master_config: DictConfig, sweep_overrides: list[str]) -> DictConfig:
         # the steps of ConfigLoaderImpl.load_sweep_config and _load_configuration_impl, with
@@ -136,10 +139,11 @@ class SweepConfigLoader(ConfigLoaderImpl):
         composed, values = split_overrides(parsed, is_group=cache.repositories[where].group_exists)
         key = (config_name, tuple(o.input_line for o in composed))
         if key not in cache.composed:
-            cache.composed[key] = pickle.dumps(self.load_configuration(
-                config_name=config_name, overrides=list(key[1]), run_mode=RunMode.RUN))
-        # a job's own copy: unpickling the composition takes 1.5 ms where a deep copy takes 12
-        cfg = pickle.loads(cache.composed[key])
+            cache.composed[key] = self.load_configuration(config_name=config_name, overrides=list(key[1]),
+                                                          run_mode=RunMode.RUN)
+        # a deep copy, not a pickled one (1.5 ms instead of 12): the config refers to the classes
+        # of Hydra's plugins, which its plugin scan imports again, so that pickle cannot name them
+        cfg = copy.deepcopy(cache.composed[key])
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there
@@ -156,6 +160,20 @@ class SweepConfigLoader(ConfigLoaderImpl):
             overrides=of_task, kv_sep=dirname.kv_sep, item_sep=dirname.item_sep, exclude_keys=dirname.exclude_keys)
         OmegaConf.copy_cache(from_config=master_config, to_config=cfg)
         return cfg
+
+
+_warned = False
+
+
+def _fallback_warning(exc: Exception) -> None:
+    """On stderr, once per process: the sweep's loader fell back on Hydra's composition for a
+    job Hydra composes (the job is right, every job of the worker composed whole: slower)."""
+    global _warned
+    if not _warned:
+        _warned = True
+        print(f"warning: pipeline.launch.SweepConfigLoader fell back on Hydra's own composition "
+              f"({type(exc).__name__}: {exc}); the jobs are the same, composed more slowly", file=sys.stderr,
+              flush=True)
 
 
 def _keep_plugins_across_jobs() -> None:

@@ -134,6 +134,19 @@ WORKER_SWEEPS = [
 def test_the_workers_loader_gives_the_config_hydras_own_gives(args, monkeypatch):
     register_schemas()
     monkeypatch.setenv("EHA_SWEEP_PID", "12345")  # what a launch sets, and ray.yaml reads
+    # every job by the loader's own path: its fallback on Hydra's composition would give the
+    # same config, only composed again for every job
+    fallbacks = []
+    cached = launch.SweepConfigLoader._load_from_cache
+
+    def cached_or_recorded(self, *args):
+        try:
+            return cached(self, *args)
+        except Exception as exc:
+            fallbacks.append(exc)
+            raise
+
+    monkeypatch.setattr(launch.SweepConfigLoader, "_load_from_cache", cached_or_recorded)
     try:
         hydras, master, jobs = _master_and_jobs(args)
         ours = launch.SweepConfigLoader.of(hydras)
@@ -145,8 +158,28 @@ def test_the_workers_loader_gives_the_config_hydras_own_gives(args, monkeypatch)
             assert _as_launched(got, idx) == _as_launched(expected, idx)
             assert OmegaConf.is_struct(got) and not OmegaConf.is_readonly(got.hydra)
             assert list(got.hydra.overrides.task) == list(overrides)
+        assert fallbacks == []
     finally:
         GlobalHydra.instance().clear()
+
+
+def test_a_failure_of_the_cached_path_is_said_once_and_the_job_composed_by_hydra(monkeypatch, capsys):
+    register_schemas()
+
+    def broken(self, *args):
+        raise RuntimeError("a cached path that fails")
+
+    monkeypatch.setattr(launch.SweepConfigLoader, "_load_from_cache", broken)
+    monkeypatch.setattr(launch, "_warned", False)
+    try:
+        hydras, master, jobs = _master_and_jobs(["seed=0,1", "particles=2"])
+        ours = launch.SweepConfigLoader.of(hydras)
+        for idx, overrides in enumerate(jobs):
+            got = ours.load_sweep_config(master, list(overrides))
+            assert _as_launched(got, idx) == _as_launched(hydras.load_sweep_config(master, list(overrides)), idx)
+    finally:
+        GlobalHydra.instance().clear()
+    assert capsys.readouterr().err.count("fell back on Hydra's own composition (RuntimeError: a cached path") == 1
 
 
 def test_a_bad_override_fails_in_the_worker_as_hydras_own_composition_fails():
@@ -181,6 +214,7 @@ def test_a_sweeps_hydra_records_are_those_of_hydras_own_composition(tmp_path):
     args = ["seed=0,1,2", "algo=pso,gsa", "particles=2", "iterations=2", "duration=0.5", "name=records"]
     proc = run_cli(["run", "-m", *args], tmp_path)
     assert proc.returncode == 0, proc.stderr
+    assert "fell back on Hydra's own composition" not in proc.stderr  # the workers' cached path
     register_schemas()
     try:
         hydras, master, jobs = _master_and_jobs(args)

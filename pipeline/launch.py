@@ -207,17 +207,27 @@ def _hydras_basic_sweeper() -> type[BasicSweeper]:
 
 def compile_kernels(plan: Plan) -> None:
     """Compile the kernels the plan's pending jobs run (continuous and/or sampled-data
-    control), or load them from the cache; nothing when every job is up to date."""
+    control), or load them from the cache; nothing when every job is up to date. Then the
+    workers :func:`start_workers` started load them too, while the launch starts."""
+    kinds = sorted({job.config.get("controller", {}).get("sample_time") is not None
+                    for job in plan.jobs if not job.up_to_date})
+    _load_kernels(kinds)
+    if _started is not None and kinds:
+        _preparing.extend(_started.submit(_load_kernels, kinds) for _ in range(_started._max_workers))
+
+
+def _load_kernels(kinds: Sequence[bool]) -> int:
+    """Compile or load the kernels of continuous (False) and sampled-data (True) control,
+    and the recording's; returns the process's pid."""
     from eha.simulator import compile_kernels as compile_eha
 
-    kinds = {job.config.get("controller", {}).get("sample_time") is not None
-             for job in plan.jobs if not job.up_to_date}
-    for sampled in sorted(kinds):
+    for sampled in kinds:
         compile_eha(sampled=sampled)
     if kinds:
         from .recording import compile_thinning
 
         compile_thinning()
+    return os.getpid()
 
 
 #: The worker pool :func:`start_workers` started, until the launch takes it over, and the

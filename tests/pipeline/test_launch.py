@@ -200,6 +200,38 @@ def test_the_workers_started_during_planning_are_the_ones_the_launch_uses():
     assert set(used) <= set(started) and imported
 
 
+_EARLY_KERNELS = """
+import json, os
+from pipeline import launch, sweep
+
+plan = sweep.plan("run", ["-m", "seed=0,1", "name=early"], on_launcher=launch.start_workers)
+prepared = len(launch._preparing)
+launch.compile_kernels(plan)
+loaded = [future.result() for future in launch._preparing[prepared:]]
+
+
+def probe():
+    from eha import simulator
+    return os.getpid(), len(simulator._sse_batch_continuous.signatures), len(simulator.integrate.signatures)
+
+
+probes = [launch._started.submit(probe).result() for _ in range(6)]
+print(json.dumps([loaded, sorted(launch._started._processes), probes]))
+"""
+
+
+def test_the_early_workers_load_the_kernels_the_launching_process_compiled(tmp_path):
+    # once compiled (or loaded) here, the kernels are loaded by the waiting workers too, not
+    # by each worker's first job
+    proc = subprocess.run([sys.executable, "-c", _EARLY_KERNELS], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    loaded, started, probes = json.loads(proc.stdout.splitlines()[-1])
+    assert len(loaded) == 2 and set(loaded) <= set(started)
+    assert all(signatures == [1, 1] for pid, *signatures in probes if pid in loaded)
+    assert any(pid in loaded for pid, *_ in probes)
+
+
 _NO_WORKERS = """
 from pipeline import launch, sweep
 from pipeline.config import register_schemas

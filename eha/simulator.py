@@ -286,8 +286,8 @@ def compile_kernels(sampled: bool = False) -> None:
 
     A batch of SSEs (the optimiser's and the validation's) and one trajectory, for
     continuous control or, with ``sampled``, for a sampled-data controller. A sweep calls this
-    once before its workers start, so that they load the cache instead of each compiling the
-    same kernels at the same time.
+    once before its workers run them, so that they load the cache instead of each compiling
+    the same kernels at the same time.
     """
     ctrl = make_controller("msmc")
     if sampled:

@@ -1,10 +1,11 @@
 """Starting a sweep: the kernels compiled once, and Hydra's basic sweeper told what the
 pipeline's planner already knows.
 
+:func:`start_workers` starts the joblib launcher's workers while the sweep is planned, and
 :func:`compile_kernels` compiles (or loads) the simulator's kernels in the launching process
-before any worker starts, so that the workers load numba's cache instead of all compiling the
-same kernels at once on a fresh install. :func:`clean_stale` removes what killed writes left
-in the jobs' folders that no job of the launch will clean up.
+before any worker touches them, so that the workers load numba's cache instead of all
+compiling the same kernels at once on a fresh install. :func:`clean_stale` removes what killed
+writes left in the jobs' folders that no job of the launch will clean up.
 
 Before a sweep starts, :func:`pipeline.sweep.plan` has composed and validated every job and
 found which are up to date. Hydra's basic sweeper would then compose every job once more, one

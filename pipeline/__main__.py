@@ -22,6 +22,7 @@ if __name__ == "__main__":
     signal.signal(signal.SIGINT, _interrupted_while_starting)
 
 import contextlib  # noqa: E402
+import gc  # noqa: E402
 import logging  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -502,4 +503,8 @@ def _main_interruptible() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_main_interruptible())
+    status = _main_interruptible()
+    # The work is done and its files are closed: the interpreter's last full collection of a
+    # heap of numba's, LLVM's, Hydra's and pandas' objects would only delay the exit (0.5-0.6 s).
+    gc.freeze()
+    sys.exit(status)

@@ -277,3 +277,19 @@ def test_evaluate_bad_input(tmp_path, args, needles):
 def test_unknown_command_and_usage(tmp_path):
     proc = run_cli(["tune"], tmp_path)
     assert proc.returncode == 2 and "valid commands: run, evaluate, tables, figures" in proc.stderr
+
+
+_EXIT = """
+import gc, runpy, sys
+sys.argv = ["pipeline", "tables", "--help"]
+try:
+    runpy.run_module("pipeline", run_name="__main__")
+except SystemExit as exc:
+    print(exc.code, gc.get_freeze_count() > 100_000)
+"""
+
+
+def test_the_cli_leaves_its_heap_out_of_the_interpreters_last_collection():
+    # that collection, of numba's, LLVM's and Hydra's objects, took 0.5-0.6 s of every command's exit
+    out = subprocess.run([sys.executable, "-c", _EXIT], capture_output=True, text=True, check=True).stdout
+    assert out.split()[-2:] == ["0", "True"]

@@ -168,7 +168,6 @@ def test_a_worker_imports_what_its_jobs_import_lazily_before_forking(algo, neede
     assert needed <= set(after)
 
 
-
 _EARLY_WORKERS = """
 import json, os, sys
 from hydra.utils import instantiate
@@ -215,7 +214,9 @@ def probe():
     return os.getpid(), len(simulator._sse_batch_continuous.signatures), len(simulator.integrate.signatures)
 
 
-probes = [launch._started.submit(probe).result() for _ in range(6)]
+probes = []
+while len(probes) < 40 and not any(pid in loaded for pid, *_ in probes):  # until a worker that loaded them answers
+    probes.append(launch._started.submit(probe).result())
 print(json.dumps([loaded, sorted(launch._started._processes), probes]))
 """
 

@@ -228,8 +228,10 @@ def _expand(overrides: list[str]) -> list[list[str]]:
 def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], None] | None = None) -> Plan:
     """Compose and validate every job that ``python -m pipeline <command> <args>`` would run.
 
-    ``on_launcher``, for a sweep, is called with its ``hydra.launcher`` as soon as the sweep's
-    first composition gives it, before its jobs are composed (the CLI starts the workers there).
+    ``on_launcher``, for a sweep, is called with its ``hydra.launcher`` once, at the first job
+    that is not up to date by its result and its artefacts' sizes (the checksums are
+    :func:`inspect`'s), before the later jobs are composed: the CLI starts the workers there,
+    and not for a sweep that has nothing to run.
 
     Raises
     ------
@@ -249,8 +251,6 @@ def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], N
         _check_launcher(base)
         if not multirun and len(fixed) != len(overrides):
             raise PlanError("sweep values (a,b or range()) need -m: python -m pipeline run -m ...")
-        if multirun and on_launcher is not None:
-            on_launcher(base.hydra.launcher)
         params = base.hydra.sweeper.get("params")
         sweep_params = OmegaConf.to_container(params, resolve=False) if params else {}
         preset = [f"{k}={v}" for k, v in sweep_params.items()] if multirun else []
@@ -264,6 +264,9 @@ def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], N
                 job, disk_bytes = _planned_job(cfg, combo, command, multirun, len(combos))
             jobs.append(job)
             disk = max(disk, disk_bytes)
+            if multirun and on_launcher is not None and (job.force or not is_up_to_date(job.job_dir, job.config_hash)):
+                on_launcher(base.hydra.launcher)
+                on_launcher = None
     except PlanError:
         raise
     except Exception as exc:  # noqa: BLE001 - Hydra and OmegaConf errors become one clear message

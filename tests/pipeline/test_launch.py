@@ -11,6 +11,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from pipeline.launch import _hydras_basic_sweeper, clean_stale, planned_sweep
+from pipeline import sweep
 from pipeline.sweep import Plan, PlannedJob
 from test_cli import run_cli
 
@@ -166,6 +167,20 @@ def test_a_worker_imports_what_its_jobs_import_lazily_before_forking(algo, neede
     before, after = json.loads(out)
     assert before == []
     assert needed <= set(after)
+
+
+def test_the_workers_start_only_for_a_sweep_with_a_job_to_run(tmp_path, monkeypatch):
+    # a rerun of a finished sweep plans without workers importing beside it; a grown one
+    # starts them once, at its first job to run
+    assert run_cli(["run", "-m", "seed=0,1", *TINY, "name=ready"], tmp_path).returncode == 0
+    monkeypatch.chdir(tmp_path)
+    calls = []
+    done = sweep.plan("run", ["-m", "seed=0,1", *TINY, "name=ready"], on_launcher=calls.append)
+    assert done.skipped == 2 and calls == []
+    grown = sweep.plan("run", ["-m", "seed=0,1,2", *TINY, "name=ready"], on_launcher=calls.append)
+    assert grown.skipped == 2 and len(calls) == 1
+    forced = sweep.plan("run", ["-m", "seed=0,1", *TINY, "name=ready", "force=true"], on_launcher=calls.append)
+    assert forced.skipped == 0 and len(calls) == 2
 
 
 _EARLY_WORKERS = """

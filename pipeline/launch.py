@@ -27,7 +27,7 @@ import os
 import sys
 import time
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -213,8 +213,8 @@ def compile_kernels(plan: Plan) -> None:
     kinds = sorted({job.config.get("controller", {}).get("sample_time") is not None
                     for job in plan.jobs if not job.up_to_date})
     _load_kernels(kinds)
-    if _started is not None and kinds:
-        _preparing.extend(_started.submit(_load_kernels, kinds) for _ in range(_started._max_workers))
+    if kinds:
+        _on_each_early_worker(_load_kernels, kinds)
 
 
 def _load_kernels(kinds: Sequence[bool]) -> int:
@@ -264,10 +264,21 @@ def start_workers(launcher: Mapping[str, Any]) -> None:
             if not isinstance(parallel._backend, LokyBackend):
                 return
             pool = parallel._backend._workers
-            _preparing[:] = [pool.submit(_prepare_worker) for _ in range(pool._max_workers)]
     except Exception:  # noqa: BLE001 - an early start is an optimisation; the launch starts its own
         return
     _started = pool
+    _on_each_early_worker(_prepare_worker)
+
+
+def _on_each_early_worker(task: Callable[..., int], *args: Any) -> None:
+    """Hand the early pool ``task(*args)`` once per worker, best effort: a pool that broke (a
+    worker killed before the launch) is stopped, and the launch starts a pool of its own."""
+    if _started is None:
+        return
+    try:
+        _preparing.extend(_started.submit(task, *args) for _ in range(_started._max_workers))
+    except Exception:  # noqa: BLE001 - loky's errors of a broken pool
+        stop_workers()
 
 
 def stop_workers() -> None:

@@ -248,6 +248,29 @@ def test_the_early_workers_load_the_kernels_the_launching_process_compiled(tmp_p
     assert any(pid in loaded for pid, *_ in probes)
 
 
+_KILLED_EARLY = """
+import os, signal, time
+from pipeline import launch, sweep
+
+plan = sweep.plan("run", ["-m", "seed=0,1", "name=killed"], on_launcher=launch.start_workers)
+pool = launch._started
+os.kill(next(iter(pool._processes)), signal.SIGKILL)  # kill -9 of a worker before the launch
+deadline = time.monotonic() + 30
+while not pool._flags.broken and time.monotonic() < deadline:
+    time.sleep(0.05)
+launch.compile_kernels(plan)  # hands the broken pool the kernels' loading
+print(bool(pool._flags.broken), launch._started is None, launch._preparing == [])
+"""
+
+
+def test_a_worker_killed_before_the_launch_drops_the_early_pool(tmp_path):
+    # the early start is an optimisation: a broken pool is stopped, and the launch starts its own
+    proc = subprocess.run([sys.executable, "-c", _KILLED_EARLY], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.split()[-3:] == ["True", "True", "True"]
+
+
 _NO_WORKERS = """
 from pipeline import launch, sweep
 from pipeline.config import register_schemas

@@ -230,12 +230,14 @@ def _launch_rounds(app, command: str, args: list[str], p: sweep.Plan) -> int | N
                     _run_app(app, command, args)
                 return None
             except SweepStop as exc:
+                _ignore_stop_requests()  # a second job's on the same full disk: already stopping
                 clean_stale(p, up_to_date_only=False, wait=STOPPED_JOBS_WAIT_S)
                 why = getattr(monitor, "stop_reason", None) or str(exc)
                 print(f"error: sweep stopped: {why}; finished jobs are kept: free space or fix the "
                       f"folder, then rerun the same command to resume", file=sys.stderr, flush=True)
                 return 1
             except KeyboardInterrupt:
+                _ignore_stop_requests()
                 clean_stale(p, up_to_date_only=False, wait=STOPPED_JOBS_WAIT_S)
                 done = sum(_done(job) for job in p.jobs)
                 print(f"\ninterrupted: {done} of {len(p.jobs)} jobs are finished and kept; rerun the "
@@ -260,7 +262,14 @@ def _launch_rounds(app, command: str, args: list[str], p: sweep.Plan) -> int | N
                 return None
         return None
     finally:
-        signal.signal(signal.SIGUSR1, previous)
+        # the launch is over: a stop request that comes now (a job still ending on the full disk
+        # that stopped the sweep) has nothing left to stop, and SIGUSR1's default action would
+        # end this process before its summary
+        signal.signal(signal.SIGUSR1, signal.SIG_IGN if previous == signal.SIG_DFL else previous)
+
+
+def _ignore_stop_requests() -> None:
+    signal.signal(signal.SIGUSR1, signal.SIG_IGN)
 
 
 def _done(job: sweep.PlannedJob) -> bool:

@@ -240,6 +240,39 @@ def test_a_full_disk_ends_the_sweep_within_seconds(tmp_path):
 
 
 # -- resume validates what it skips --------------------------------------------------------
+_LATE_STOPS = """
+import os, signal, time
+from pathlib import Path
+from pipeline import __main__ as cli, sweep
+
+def stop_request():
+    os.kill(os.getpid(), signal.SIGUSR1)  # what a worker whose job cannot write sends
+    time.sleep(1)
+
+def launch(*args):  # the first job to hit the full disk stops the sweep
+    stop_request()
+
+def clean_stale(*args, **kwargs):  # meanwhile a second one hits it too
+    stop_request()
+
+cli._run_app, cli.clean_stale = launch, clean_stale
+status = cli._launch_rounds(None, "run", [], sweep.Plan("run", False, (), Path(".")))
+stop_request()  # and a third one, after the launch
+print(status)
+"""
+
+
+def test_stop_requests_during_and_after_a_stopped_sweep_do_not_end_the_launcher(tmp_path):
+    # on a full disk each running job asks the launcher to stop the sweep: a request that comes
+    # while it stops, or after, must neither turn the stop into an interrupt (130) nor kill the
+    # launcher by SIGUSR1's default action (status -10, and no summary)
+    proc = subprocess.run([sys.executable, "-c", _LATE_STOPS], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1"]
+    assert "error: sweep stopped:" in proc.stderr
+
+
 def test_resume_recomputes_jobs_with_damaged_artefacts(tmp_path):
     args = ["-m", "seed=0,1,2", *TINY, "name=damaged"]
     assert run_cli(["run", *args], tmp_path).returncode == 0

@@ -24,7 +24,8 @@ an undamped 50 Hz oscillator that the square wave's edges keep ringing for the w
 method has to resolve it, and a run costs about six times a random gain set's.
 
 It also reports the first-call time of a fresh subprocess (numba cache=True, so nothing is
-recompiled once the cache is warm). Run: ``python benchmarks/bench_simulator.py``.
+recompiled once the cache is warm). Run: ``python benchmarks/bench_simulator.py [--method auto]``
+(``--method auto``: ours with ``solver.method: auto``, DOP853 where the loop is not stiff).
 """
 
 from __future__ import annotations
@@ -146,11 +147,14 @@ def main() -> None:
                         help="skip the comparison at the tuned optima (about 5 s)")
     parser.add_argument("--no-plain-python", dest="py_func", action="store_false",
                         help="skip the LSODA baseline with the equations as plain Python (about 4 s per controller)")
+    parser.add_argument("--method", choices=eha.scenario.METHODS, default="rodas",
+                        help="solver.method of ours (auto: DOP853 where S is outside the boundary layer)")
     args = parser.parse_args()
 
-    scenario = eha.Scenario()
+    scenario = eha.Scenario(solver=eha.SolverSettings(method=args.method))
     s = scenario.solver
-    print(f"scenario: default (10500 N load, 8 s at 1 ms); solver rtol={s.rtol:g} atol={s.atol}")
+    print(f"scenario: default (10500 N load, 8 s at 1 ms); solver method={s.method} rtol={s.rtol:g} atol={s.atol}"
+          + (f" explicit_rtol={s.explicit_rtol:g}" if s.method == "auto" else ""))
     print(f"{N_SETS} random gain sets per controller (seed {SEED}), best of {args.repeats} timed batch calls\n")
     header = (f"{'ctrl':5} {'ours ms/run':>11} {'LSODA ms/run':>12} {'ratio':>7} {'steps':>6} "
               f"{'max st':>7} {'LSODA nfev':>10} {'max rel err':>11} {'LSODA 1e-6 err':>14} {'diverged':>8}")

@@ -26,8 +26,9 @@ import math
 
 import numpy as np
 
+from . import dop853 as dop
 from ._jit import kernel
-from .branches import FREE, branch_of, limiter_margin
+from .branches import ABOVE, BELOW, FREE, branch_of, limiter_margin
 from .closed_loop import N_STATES, closed_loop_rhs_at_inputs, inputs_at
 from .controllers import setting_values
 from .plant import parameter_values
@@ -75,6 +76,16 @@ H_START, H_RESTART = 1e-5, 1e-4
 # after MAX_SECANTS shortenings a step is taken on the free branches, under error control.
 SECANT_TARGET, SWITCH_AT_START, MAX_SECANTS = 0.999, 1e-3, 8
 _EPS = np.finfo(np.float64).eps
+
+# solver.method auto: a DOP853 step costs about 1.7 RODAS steps (16 right-hand sides with the
+# dense output against 11 and an LU), so DOP853 is kept where its steps are at least twice as
+# long as RODAS's: judged from its TRIAL_STEPS-th step on; a trial lost is retried after
+# TRIAL_BACKOFF RODAS steps, doubling up to TRIAL_BACKOFF_MAX after each loss; a trial won
+# hands back to RODAS for TRIAL_STEPS steps after EXPLICIT_RUN steps, to compare again.
+# A DOP853 step aimed at a switching point hands over to the branches past it only when it
+# ends within AIM_TOLERANCE of the limit (relative to it).
+AIM_TOLERANCE = 1e-6
+EXPLICIT_GAIN, TRIAL_STEPS, EXPLICIT_RUN, TRIAL_BACKOFF, TRIAL_BACKOFF_MAX = 2.0, 3, 48, 8, 1024
 
 # Status codes of a run.
 OK, DIVERGED, STEP_LIMIT, STEP_UNDERFLOW = 0, 1, 2, 3
@@ -243,10 +254,121 @@ def _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref, base_load,
     return (norm if math.isfinite(norm) else math.inf), margin, c_min
 
 
+# DOP853's tableau as module constants of the kernels (numba freezes global arrays).
+_DOP_A, _DOP_B, _DOP_C, _DOP_D = dop.A, dop.B, dop.C, dop.D
+_DOP_E3, _DOP_E5 = dop.E3, dop.E5
+_DOP_STAGES, _DOP_EXTENDED = dop.N_STAGES, dop.N_EXTENDED
+
+
+@kernel
+def _explicit_stages(first, last, t, h, y, k, y_stage, f_stage, r_end, gains, ctrl, pm, p, ref, base_load, lp,
+                     u_max, layer, valve):
+    """DOP853's stages ``first`` .. ``last - 1`` (0-based) from (t, y) on the held branches,
+    into the rows of ``k`` (k[0] = f(t, y), and for the dense output's stages k[12] = f at the
+    step's end, are the caller's). A stage at c = 1 takes its inputs from ``r_end``.
+
+    Not inlined: the closed loop is inlined here once, for the step's stages and the dense
+    output's, and a call costs little against eleven stages.
+
+    Returns
+    -------
+    margin, c : float
+        The smallest margin of the stages with c < 1 to a switching point, and that stage's c.
+    """
+    n = y.shape[0]
+    margin, c_min = math.inf, 1.0
+    for s in range(first, last):
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                acc += _DOP_A[s, j] * k[j, i]
+            y_stage[i] = y[i] + h * acc
+        c = _DOP_C[s]
+        if c < 1.0:
+            r, r1, r2, r3, F = inputs_at(t + c * h, ref, base_load, lp)
+        else:
+            r, r1, r2, r3, F = r_end
+        u_d, S = closed_loop_rhs_at_inputs(y_stage, r, r1, r2, r3, F, gains, ctrl, pm, p, u_max, f_stage,
+                                              layer, valve)
+        if c < 1.0:
+            stage_margin = _margin(S, u_d, ctrl[2], u_max, layer, valve)
+            if stage_margin < margin:
+                margin, c_min = stage_margin, c
+        for i in range(n):
+            k[s, i] = f_stage[i]
+    return margin, c_min
+
+
+@kernel(inline="always")
+def _explicit_solution(h, y, k, y_new):
+    """DOP853's 8th-order solution from its stages into ``y_new``; False if not finite."""
+    for i in range(y.shape[0]):
+        acc = 0.0
+        for j in range(_DOP_STAGES):
+            acc += _DOP_B[j] * k[j, i]
+        y_new[i] = y[i] + h * acc
+        if not math.isfinite(y_new[i]):
+            return False
+    return True
+
+
+@kernel(inline="always")
+def _explicit_error(h, y, y_new, k, rtol, atol):
+    """DOP853's scaled error norm (its 5th-order estimate corrected by the 3rd-order one, as
+    in Hairer's code); k[12] is f at the step's end."""
+    n = y.shape[0]
+    err5 = err3 = 0.0
+    for i in range(n):
+        scale = atol[i] + rtol * max(abs(y[i]), abs(y_new[i]))
+        a5 = a3 = 0.0
+        for j in range(_DOP_STAGES + 1):
+            a5 += _DOP_E5[j] * k[j, i]
+            a3 += _DOP_E3[j] * k[j, i]
+        err5 += (a5 / scale) ** 2
+        err3 += (a3 / scale) ** 2
+    if err5 == 0.0 and err3 == 0.0:
+        return 0.0
+    norm = h * err5 / math.sqrt((err5 + 0.01 * err3) * n)
+    return norm if math.isfinite(norm) else math.inf
+
+
+@kernel(inline="always")
+def _dense_coefficients(h, y, y_new, k, poly):
+    """DOP853's 7th-order dense output over the step, from all 16 stages, into ``poly``."""
+    for i in range(y.shape[0]):
+        dy = y_new[i] - y[i]
+        poly[0, i] = dy
+        poly[1, i] = h * k[0, i] - dy
+        poly[2, i] = 2.0 * dy - h * (k[_DOP_STAGES, i] + k[0, i])
+        for q in range(4):
+            acc = 0.0
+            for j in range(_DOP_EXTENDED):
+                acc += _DOP_D[q, j] * k[j, i]
+            poly[3 + q, i] = h * acc
+
+
+@kernel(inline="always")
+def _dense_value(theta, y0, poly, i):
+    """State ``i`` at the fraction ``theta`` of the step (:func:`_dense_coefficients`)."""
+    value = 0.0
+    for q in range(dop.INTERPOLATOR_POWER):
+        value = (value + poly[dop.INTERPOLATOR_POWER - 1 - q, i]) * (theta if q % 2 == 0 else 1.0 - theta)
+    return y0 + value
+
+
 @kernel
 def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_time, r_samples, breakpoints,
-              rtol, atol, h_max, max_steps, position_limit, samples_out):
+              rtol, atol, h_max, max_steps, position_limit, explicit_rtol, samples_out):
     """Integrate the closed loop from rest over [0, duration] and score it.
+
+    With ``explicit_rtol`` > 0 (``solver.method: auto``), a step where the reaching law does
+    not act takes DOP853 instead of RODAS: where S is outside the boundary layer (its rate is
+    then K, at most a few thousand 1/s) or the valve is saturated (the loop is open), the loop
+    is not stiff, and an explicit pair of order 8 takes fewer and cheaper steps (no Jacobian,
+    no LU) than RODAS on the lightly damped oscillations there. Inside the layer with the
+    valve free, S decays at Q/phi + K (up to 1e6 1/s) and RODAS takes the step. The branches
+    decide, so the choice needs no stiffness estimate, and both methods share the
+    switching-point handling.
 
     Parameters
     ----------
@@ -276,6 +398,8 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         Step budget (all attempts); exceeding it ends the run as STEP_LIMIT.
     position_limit : float
         |x1| beyond this, cm, counts as divergence.
+    explicit_rtol : float
+        Relative tolerance of the explicit steps; 0 for RODAS throughout.
     samples_out : ndarray
         (n_samples, 4) buffer for the state at the sample times, or a (0, 4) array to skip.
 
@@ -305,6 +429,17 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
     w = np.empty((n, n))
     piv = np.empty(n, dtype=np.int64)
     work = np.empty((8, n))
+    k_explicit = np.empty((_DOP_EXTENDED, n))
+    poly = np.empty((dop.INTERPOLATOR_POWER, n))
+    y_stage, f_stage = np.empty(n), np.empty(n)
+    explicit = was_explicit = False
+    # method auto: outside the layer, DOP853 is tried after RODAS steps there, and kept while
+    # its steps are EXPLICIT_GAIN times the length of the last RODAS step the error control
+    # chose; after a failed trial the next one waits twice as many RODAS steps
+    prefer_explicit = False
+    h_rodas = 0.0
+    explicit_steps = 0
+    rodas_wait, backoff = 0, TRIAL_BACKOFF
 
     t = 0.0
     r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)  # the reference at t, where f0 is taken
@@ -358,8 +493,10 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                     layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
                     choose = False
                 margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
-                _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve,
-                          jac, ft, f1)
+                explicit = prefer_explicit and (layer == ABOVE or layer == BELOW)
+                if not explicit:
+                    _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
+                              valve, jac, ft, f1)
                 linearize = False
             last = t + h >= t_stop - 1e-12 * max(1.0, t_stop)
             if last:
@@ -371,8 +508,17 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 return math.inf, STEP_UNDERFLOW, n_steps
             # at a breakpoint, the reference's limit from the left (its third derivative jumps)
             r_end = inputs_at(t_stop * (1.0 - _EPS) if last else t + h, ref, base_load, lp)
-            norm, stage_margin, stage_c = _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref,
-                                                      base_load, lp, u_max, layer, valve, rtol, atol, w, piv, work, y_new)
+            if explicit:
+                for i in range(n):
+                    k_explicit[0, i] = f0[i]
+                stage_margin, stage_c = _explicit_stages(1, _DOP_STAGES, t, h, y, k_explicit, y_new, f_stage,
+                                                         r_end, gains, ctrl, pm, p, ref, base_load, lp, u_max,
+                                                         layer, valve)
+                norm = 0.0 if _explicit_solution(h, y, k_explicit, y_new) else math.inf
+            else:
+                norm, stage_margin, stage_c = _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref,
+                                                          base_load, lp, u_max, layer, valve, rtol, atol, w, piv,
+                                                          work, y_new)
             if not norm <= 1.0:
                 # new step h / fac, fac in [1/FAC_GROW, 1/FAC_SHRINK], Hairer and Wanner's RODAS;
                 # a non-finite step shrinks tenfold
@@ -382,6 +528,16 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 continue
             u_end, S_end = closed_loop_rhs_at_inputs(y_new, r_end[0], r_end[1], r_end[2], r_end[3], r_end[4],
                                                         gains, ctrl, pm, p, u_max, f1, layer, valve)
+            if explicit:
+                # the error estimate needs f at the step's end (stage 13)
+                for i in range(n):
+                    k_explicit[_DOP_STAGES, i] = f1[i]
+                norm = _explicit_error(h, y, y_new, k_explicit, explicit_rtol, atol)
+                if not norm <= 1.0:
+                    h /= max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.125 / SAFETY)) if norm < math.inf else 10.0
+                    shortened = True
+                    aimed = False
+                    continue
             margin_end = _margin(S_end, u_end, phi, u_max, layer, valve)
             if margin_end > 0.0 and stage_margin > 0.0:
                 break  # stays on its branches (always, on the free ones): accepted
@@ -415,33 +571,79 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         if abs(y_new[0]) > position_limit:
             return math.inf, DIVERGED, n_steps
         if aimed and layer != FREE:
-            # ended just before a switching point: the next step holds the branches past it
+            # ended just before a switching point: the next step holds the branches past it.
+            # A DOP853 step is long enough for the secant to stop well short of the point; such
+            # a step counts as an ordinary one, and the next aims again from closer.
             pending = True
+            if explicit:
+                left = math.inf
+                if next_layer != layer:
+                    left = limiter_margin(S_end, phi, layer) / phi
+                if next_valve != valve:
+                    left = min(left, limiter_margin(u_end, u_max, valve) / u_max)
+                if left > AIM_TOLERANCE:
+                    pending = False
+                    aimed = False
         # f1 is the derivative at the new point on the branches it is on: the held ones (its
         # margins are positive) or the free ones
         u_demand, S = u_end, S_end
 
         t_new = t_stop if last else t + h
-        # Samples in (t, t_new]: cubic Hermite between (y, f0) and (y_new, f1).
+        # Samples in (t, t_new]: cubic Hermite between (y, f0) and (y_new, f1) after a RODAS
+        # step, DOP853's dense output after an explicit one.
         h_step = t_new - t
+        if explicit and next_sample < n_samples and next_sample * sample_time <= t_new + 1e-12 * max(1.0, t_new):
+            _explicit_stages(_DOP_STAGES + 1, _DOP_EXTENDED, t, h, y, k_explicit, y_stage, f_stage, r_end, gains,
+                             ctrl, pm, p, ref, base_load, lp, u_max, layer, valve)
+            _dense_coefficients(h, y, y_new, k_explicit, poly)
         while next_sample < n_samples:
             ts = next_sample * sample_time
             if ts > t_new + 1e-12 * max(1.0, t_new):
                 break
             theta_s = min(1.0, (ts - t) / h_step)
-            x1 = _hermite(theta_s, h_step, y[0], y_new[0], f0[0], f1[0])
+            if explicit:
+                x1 = _dense_value(theta_s, y[0], poly, 0)
+            else:
+                x1 = _hermite(theta_s, h_step, y[0], y_new[0], f0[0], f1[0])
             if store:
                 samples_out[next_sample, 0] = x1
                 for i in range(1, n):
-                    samples_out[next_sample, i] = _hermite(theta_s, h_step, y[i], y_new[i], f0[i], f1[i])
+                    samples_out[next_sample, i] = (_dense_value(theta_s, y[i], poly, i) if explicit else
+                                                   _hermite(theta_s, h_step, y[i], y_new[i], f0[i], f1[i]))
             e = x1 - r_samples[next_sample]
             sse += e * e
             next_sample += 1
 
-        # next step size: Gustafsson's predictive controller from the last accepted step, no
-        # growth right after a rejection or a shortening
-        fac = max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.25 / SAFETY))
-        if have_prev:
+        if explicit_rtol > 0.0:
+            chosen = not (shortened or aimed or last)  # a step whose length the error control chose
+            if explicit:
+                explicit_steps += chosen
+                if chosen and explicit_steps >= TRIAL_STEPS:
+                    if h_step < EXPLICIT_GAIN * h_rodas:
+                        prefer_explicit = False
+                        rodas_wait, backoff = backoff, min(2 * backoff, TRIAL_BACKOFF_MAX)
+                    elif explicit_steps >= EXPLICIT_RUN:
+                        # a won trial: back to RODAS for a few steps, so that the comparison
+                        # follows what RODAS would take now
+                        prefer_explicit = False
+                        rodas_wait, backoff = TRIAL_STEPS, TRIAL_BACKOFF
+            else:
+                if chosen:
+                    h_rodas = h_step
+                if layer == ABOVE or layer == BELOW:
+                    rodas_wait -= 1
+                    if rodas_wait <= 0 and h_rodas > 0.0:
+                        prefer_explicit = True
+                        explicit_steps = 0
+
+        # next step size: Gustafsson's predictive controller from the last accepted step (for
+        # RODAS steps; the explicit steps' standard one), no growth right after a rejection or
+        # a shortening
+        if explicit != was_explicit:
+            have_prev = False
+        was_explicit = explicit
+        fac = max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** (0.125 if explicit else 0.25) / SAFETY))
+        if have_prev and not explicit:
             fac_pred = (h_prev / h_step) * (norm * norm / err_prev) ** 0.25 / SAFETY
             fac = max(fac, max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, fac_pred)))
         have_prev = True

@@ -12,6 +12,10 @@ from .plant import PlantParams
 from .reference import Reference, ShapedSquareWave
 
 
+#: ``solver.method`` choices: RODAS for every step, or DOP853 where the loop is not stiff.
+METHODS = ("rodas", "auto")
+
+
 @dataclass(frozen=True)
 class SolverSettings:
     """Tolerances of the Rosenbrock integrator, chosen by measurement (see the README).
@@ -34,6 +38,13 @@ class SolverSettings:
         ``rtol`` because a held input forces a step per sample anyway: 1e-6 costs 20 % more
         steps than 1e-5 and keeps poorly damped runs within 0.02 % of a converged solution
         (0.13 % at 1e-5).
+    method : str
+        ``"rodas"``: every step is a RODAS step. ``"auto"``: steps where the reaching law does
+        not act (S outside the boundary layer, or the valve saturated) are DOP853 steps, the
+        others RODAS steps (see :func:`eha.integrator.integrate`).
+    explicit_rtol : float
+        Relative tolerance of the DOP853 steps under ``"auto"`` (absolute ones: ``atol``).
+        Tighter than ``rtol`` because ... (see the README).
     """
 
     rtol: float = 1e-5
@@ -42,6 +53,8 @@ class SolverSettings:
     max_steps: int = 200_000
     position_limit: float = 1e3
     sampled_rtol: float = 1e-6
+    method: str = "rodas"
+    explicit_rtol: float = 1e-6
 
     def __post_init__(self) -> None:
         if not (0 < self.rtol < 1):
@@ -54,6 +67,10 @@ class SolverSettings:
             raise ValueError(f"solver.max_steps must be an integer >= 1, got {self.max_steps!r}")
         if not (0 < self.sampled_rtol < 1):
             raise ValueError(f"solver.sampled_rtol must be in (0, 1), got {self.sampled_rtol!r}")
+        if self.method not in METHODS:
+            raise ValueError(f"solver.method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if not (0 < self.explicit_rtol < 1):
+            raise ValueError(f"solver.explicit_rtol must be in (0, 1), got {self.explicit_rtol!r}")
         if not self.position_limit > 0:
             raise ValueError(f"solver.position_limit must be > 0, got {self.position_limit!r}")
 

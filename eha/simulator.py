@@ -121,6 +121,7 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController,
         float(solver.h_max),
         int(solver.max_steps),
         float(solver.position_limit),
+        float(solver.explicit_rtol if solver.method == "auto" else 0.0),
     )
 
 
@@ -129,7 +130,7 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController,
 # (numba does not cache a kernel that takes the integrator as an argument).
 @kernel
 def _sse_batch_continuous(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples,
-                          breakpoints, rtol, atol, h_max, max_steps, position_limit):
+                          breakpoints, rtol, atol, h_max, max_steps, position_limit, explicit_rtol):
     """SSE, status and steps of every gain set (rows of ``gains``) on every plant (rows of
     ``plants``, with its constant load), as (n_gains, n_plants) arrays."""
     n, m = gains.shape[0], plants.shape[0]
@@ -141,14 +142,15 @@ def _sse_batch_continuous(gains, ctrl, pm, plants, loads, ref, lp, u_max, durati
         for j in range(m):
             out[i, j], status[i, j], steps[i, j] = integrate(
                 gains[i], ctrl, pm, plants[j], ref, loads[j], lp, u_max, duration, sample_time, r_samples,
-                breakpoints, rtol, atol, h_max, max_steps, position_limit, no_samples)
+                breakpoints, rtol, atol, h_max, max_steps, position_limit, explicit_rtol, no_samples)
     return out, status, steps
 
 
 @kernel
 def _sse_batch_sampled(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration, sample_time, r_samples,
-                       breakpoints, rtol, atol, h_max, max_steps, position_limit):
-    """:func:`_sse_batch_continuous` for a sampled-data controller (``ctrl[5]`` = Tc > 0)."""
+                       breakpoints, rtol, atol, h_max, max_steps, position_limit, explicit_rtol):
+    """:func:`_sse_batch_continuous` for a sampled-data controller (``ctrl[5]`` = Tc > 0);
+    ``explicit_rtol`` is unused (the integrator between samples is explicit throughout)."""
     n, m = gains.shape[0], plants.shape[0]
     out = np.empty((n, m))
     status = np.empty((n, m), dtype=np.int64)
@@ -260,11 +262,12 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     g = check_gains(gains, ctrl)
     if g.shape[0] != 1 or np.ndim(gains) != 1:
         raise ValueError(f"simulate takes one gain set of shape (4,), got shape {np.shape(gains)}")
-    (c, pm, plants, loads, ref, lp, u_max, *rest) = _kernel_args(scenario, ctrl)
+    (c, pm, plants, loads, ref, lp, u_max, *rest, explicit_rtol) = _kernel_args(scenario, ctrl)
     samples = np.full((scenario.n_samples, N_STATES), np.nan)
     controls = np.full((scenario.n_samples, 3), np.nan)
     if ctrl.sample_time is None:
-        value, status, steps = integrate(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest, samples)
+        value, status, steps = integrate(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest, explicit_rtol,
+                                         samples)
     else:
         value, status, steps = integrate_sampled(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest,
                                                  samples, controls)

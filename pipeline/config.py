@@ -124,6 +124,8 @@ class SolverConf:
     h_max: float = 0.05
     max_steps: int = 200_000
     sampled_rtol: float = 1e-6  # between the samples of a digital controller
+    method: str = "rodas"  # rodas | auto (DOP853 where S is outside the boundary layer)
+    explicit_rtol: float = 1e-6  # of the DOP853 steps under method auto
 
 
 @dataclass
@@ -210,7 +212,8 @@ def build_scenario(cfg: DictConfig) -> eha.Scenario:
     sol = cfg.solver
     solver = eha.SolverSettings(rtol=float(sol.rtol), atol=tuple(float(a) for a in sol.atol),
                                 h_max=float(sol.h_max), max_steps=int(sol.max_steps),
-                                sampled_rtol=float(sol.sampled_rtol))
+                                sampled_rtol=float(sol.sampled_rtol), method=str(sol.method),
+                                explicit_rtol=float(sol.explicit_rtol))
     return eha.Scenario(plant=plant, reference=reference, disturbance=float(cfg.disturbance),
                         duration=float(cfg.duration), sample_time=float(cfg.sample_time), solver=solver,
                         load=build_load(cfg.load))
@@ -408,7 +411,8 @@ def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stre
 # Keys added after results were first published, with the value that reproduces them: at that
 # value a key is left out of the hash, so existing results keep their hash (and are reused).
 _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0,
-            ("solver", "sampled_rtol"): 1e-6, ("plant", "valve_flow"): "paper"}
+            ("solver", "sampled_rtol"): 1e-6, ("solver", "method"): "rodas", ("solver", "explicit_rtol"): 1e-6,
+            ("plant", "valve_flow"): "paper"}
 
 
 #: Top-level keys that do not change a job's result: never part of :func:`job_config`.

@@ -18,6 +18,11 @@ TOLERANCE = 1e-3  # relative SSE error allowed against the reference (0.1 %)
 # depending on the solver's atol), where a relative error is meaningless.
 SSE_FLOOR = 1e-6
 CONTROLLERS = ("msmc", "csmc")
+METHODS = eha.scenario.METHODS  # RODAS throughout, and DOP853 where the loop is not stiff
+
+
+def _scenario(method: str, **changes) -> eha.Scenario:
+    return eha.Scenario(solver=eha.SolverSettings(method=method), **changes)
 
 
 def _poorly_damped(controller: str, disturbance: float, gains) -> bool:
@@ -51,12 +56,13 @@ def _check_against_reference(scenario, controller, gains):
         assert value == pytest.approx(reference, rel=TOLERANCE, abs=SSE_FLOOR), (controller, g, value, reference)
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("disturbance", [0.0, 5000.0, 10500.0])
-def test_sse_matches_reference(controller, disturbance):
+def test_sse_matches_reference(controller, disturbance, method):
     gains = np.vstack(_corners(controller) + [_random_sets(controller, 2, seed=7)])
     gains = np.array([g for g in gains if not _poorly_damped(controller, disturbance, g)])
-    _check_against_reference(eha.Scenario(disturbance=disturbance), controller, gains)
+    _check_against_reference(_scenario(method, disturbance=disturbance), controller, gains)
 
 
 @pytest.mark.slow
@@ -92,19 +98,21 @@ def test_poorly_damped_sse_is_ill_conditioned():
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
 @pytest.mark.parametrize("disturbance", [0.0, 5000.0, 10500.0])
-def test_sse_matches_reference_sweep(controller, disturbance):
+def test_sse_matches_reference_sweep(controller, disturbance, method):
     b = eha.make_controller(controller).bounds_array()
     corners = np.array(list(itertools.product(*[(lo, hi) for lo, hi in b])))
     gains = np.vstack([corners, _random_sets(controller, 30, seed=11)])
     gains = np.array([g for g in gains if not _poorly_damped(controller, disturbance, g)])
-    _check_against_reference(eha.Scenario(disturbance=disturbance), controller, gains)
+    _check_against_reference(_scenario(method, disturbance=disturbance), controller, gains)
 
 
+@pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("controller", CONTROLLERS)
-def test_batch_equals_single(controller):
-    scenario = eha.Scenario()
+def test_batch_equals_single(controller, method):
+    scenario = _scenario(method)
     gains = np.vstack([_random_sets(controller, 5, seed=3), _corners(controller)])
     batch = eha.sse_batch(scenario, controller, gains).sse
     single = np.array([eha.sse(scenario, controller, g) for g in gains])

@@ -84,6 +84,15 @@ def test_config_hash_depends_on_results_not_bookkeeping():
     assert config_hash(_cfg("algo.options.alpha=3")) != base
     # A preset that sets particles/iterations hashes like the explicit keys.
     assert config_hash(_cfg("budget=i5_t10")) == config_hash(_cfg("particles=5", "iterations=10"))
+    # solver.method came later: its default leaves the hash as it was, its other choice does not
+    assert config_hash(_cfg("solver.method=rodas")) == base
+    auto = config_hash(_cfg("solver.method=auto"))
+    assert auto != base and config_hash(_cfg("solver.method=auto", "solver.explicit_rtol=1e-7")) not in (base, auto)
+
+
+def test_a_bad_solver_method_is_named_with_its_choices():
+    with pytest.raises(sweep.PlanError, match=r"solver.method must be one of rodas, auto, got 'dop853'"):
+        sweep.plan("run", ["solver.method=dop853"])
 
 
 def test_evaluate_gains_are_checked():

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import types
 from functools import partial
 from pathlib import Path
 
@@ -39,3 +40,14 @@ _inlining.install()
 # diverged run, instead of raising inside a batch; it also drops a zero check per division
 # (about 10 % of a run's time). Inlining the integrator's helpers saves their calls (20 %).
 kernel = partial(numba.njit, cache=True, error_model="numpy")
+
+
+def kernel_variant(dispatcher, name: str, **constants):
+    """A kernel of ``dispatcher``'s Python function with some of its module globals replaced
+    (by name), cached under ``name``: numba prunes the branches a constant global decides
+    before typing, so each variant compiles only its own code paths."""
+    function = dispatcher.py_func
+    clone = types.FunctionType(function.__code__, dict(function.__globals__, **constants), name,
+                               function.__defaults__, function.__closure__)
+    clone.__qualname__, clone.__doc__, clone.__module__ = name, function.__doc__, function.__module__
+    return kernel(clone)

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from . import dop853 as dop
-from ._jit import kernel
+from ._jit import kernel, kernel_variant
 from .branches import ABOVE, BELOW, FREE, branch_of, limiter_margin
 from .closed_loop import N_STATES, closed_loop_rhs_at_inputs, inputs_at
 from .controllers import setting_values
@@ -86,6 +86,9 @@ _EPS = np.finfo(np.float64).eps
 # ends within AIM_TOLERANCE of the limit (relative to it).
 AIM_TOLERANCE = 1e-6
 EXPLICIT_GAIN, TRIAL_STEPS, EXPLICIT_RUN, TRIAL_BACKOFF, TRIAL_BACKOFF_MAX = 2.0, 3, 48, 8, 1024
+# False in :func:`integrate`, True in :func:`integrate_auto`: numba drops the branches this
+# constant decides before typing, so the RODAS-only kernel does not compile DOP853's code (13 s)
+_AUTO = False
 
 # Status codes of a run.
 OK, DIVERGED, STEP_LIMIT, STEP_UNDERFLOW = 0, 1, 2, 3
@@ -493,7 +496,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                     layer, valve = branch_of(S, phi), branch_of(u_demand, u_max)
                     choose = False
                 margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
-                explicit = prefer_explicit and (layer == ABOVE or layer == BELOW)
+                explicit = _AUTO and prefer_explicit and (layer == ABOVE or layer == BELOW)
                 if not explicit:
                     _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
                               valve, jac, ft, f1)
@@ -508,7 +511,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 return math.inf, STEP_UNDERFLOW, n_steps
             # at a breakpoint, the reference's limit from the left (its third derivative jumps)
             r_end = inputs_at(t_stop * (1.0 - _EPS) if last else t + h, ref, base_load, lp)
-            if explicit:
+            if _AUTO and explicit:
                 for i in range(n):
                     k_explicit[0, i] = f0[i]
                 stage_margin, stage_c = _explicit_stages(1, _DOP_STAGES, t, h, y, k_explicit, y_new, f_stage,
@@ -528,7 +531,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 continue
             u_end, S_end = closed_loop_rhs_at_inputs(y_new, r_end[0], r_end[1], r_end[2], r_end[3], r_end[4],
                                                         gains, ctrl, pm, p, u_max, f1, layer, valve)
-            if explicit:
+            if _AUTO and explicit:
                 # the error estimate needs f at the step's end (stage 13)
                 for i in range(n):
                     k_explicit[_DOP_STAGES, i] = f1[i]
@@ -592,7 +595,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         # Samples in (t, t_new]: cubic Hermite between (y, f0) and (y_new, f1) after a RODAS
         # step, DOP853's dense output after an explicit one.
         h_step = t_new - t
-        if explicit and next_sample < n_samples and next_sample * sample_time <= t_new + 1e-12 * max(1.0, t_new):
+        if _AUTO and explicit and next_sample < n_samples and next_sample * sample_time <= t_new + 1e-12 * max(1.0, t_new):
             _explicit_stages(_DOP_STAGES + 1, _DOP_EXTENDED, t, h, y, k_explicit, y_stage, f_stage, r_end, gains,
                              ctrl, pm, p, ref, base_load, lp, u_max, layer, valve)
             _dense_coefficients(h, y, y_new, k_explicit, poly)
@@ -601,20 +604,20 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
             if ts > t_new + 1e-12 * max(1.0, t_new):
                 break
             theta_s = min(1.0, (ts - t) / h_step)
-            if explicit:
+            if _AUTO and explicit:
                 x1 = _dense_value(theta_s, y[0], poly, 0)
             else:
                 x1 = _hermite(theta_s, h_step, y[0], y_new[0], f0[0], f1[0])
             if store:
                 samples_out[next_sample, 0] = x1
                 for i in range(1, n):
-                    samples_out[next_sample, i] = (_dense_value(theta_s, y[i], poly, i) if explicit else
+                    samples_out[next_sample, i] = (_dense_value(theta_s, y[i], poly, i) if _AUTO and explicit else
                                                    _hermite(theta_s, h_step, y[i], y_new[i], f0[i], f1[i]))
             e = x1 - r_samples[next_sample]
             sse += e * e
             next_sample += 1
 
-        if explicit_rtol > 0.0:
+        if _AUTO:
             chosen = not (shortened or aimed or last)  # a step whose length the error control chose
             if explicit:
                 explicit_steps += chosen
@@ -674,3 +677,8 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
     if not math.isfinite(sse):
         return math.inf, DIVERGED, n_steps
     return sse, OK, n_steps
+
+
+#: :func:`integrate` with DOP853 where the loop is not stiff (``solver.method: auto``), the
+#: same code compiled with ``_AUTO`` true; needs ``explicit_rtol`` > 0.
+integrate_auto = kernel_variant(integrate, "integrate_auto", _AUTO=True)

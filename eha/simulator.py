@@ -7,14 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ._jit import kernel
+from ._jit import kernel, kernel_variant
 from .closed_loop import N_STATES, inputs_at
 from .controllers import SlidingModeController, control_law, make_controller
 from .ensemble import Ensemble
-from .integrator import OK, STATUS_NAMES, integrate
+from .integrator import OK, STATUS_NAMES, integrate, integrate_auto
 from .reference import reference_series
 from .sampled import integrate_sampled
-from .scenario import Scenario
+from .scenario import Scenario, SolverSettings
 
 _NO_SAMPLES = np.empty((0, N_STATES))
 
@@ -165,8 +165,14 @@ def _sse_batch_sampled(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration,
     return out, status, steps
 
 
+#: :func:`_sse_batch_continuous` on :func:`eha.integrator.integrate_auto` (``solver.method: auto``).
+_sse_batch_auto = kernel_variant(_sse_batch_continuous, "_sse_batch_auto", integrate=integrate_auto)
+
+
 def _sse_batch(gains: np.ndarray, ctrl: np.ndarray, *args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return (_sse_batch_sampled if ctrl[5] > 0.0 else _sse_batch_continuous)(gains, ctrl, *args)
+    if ctrl[5] > 0.0:
+        return _sse_batch_sampled(gains, ctrl, *args)
+    return (_sse_batch_auto if args[-1] > 0.0 else _sse_batch_continuous)(gains, ctrl, *args)
 
 
 @kernel
@@ -266,8 +272,8 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     samples = np.full((scenario.n_samples, N_STATES), np.nan)
     controls = np.full((scenario.n_samples, 3), np.nan)
     if ctrl.sample_time is None:
-        value, status, steps = integrate(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest, explicit_rtol,
-                                         samples)
+        run = integrate_auto if explicit_rtol > 0.0 else integrate
+        value, status, steps = run(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest, explicit_rtol, samples)
     else:
         value, status, steps = integrate_sampled(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest,
                                                  samples, controls)
@@ -284,18 +290,19 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     )
 
 
-def compile_kernels(sampled: bool = False) -> None:
+def compile_kernels(sampled: bool = False, method: str = "rodas") -> None:
     """Compile the kernels of a tuning job, or load them from numba's cache.
 
     A batch of SSEs (the optimiser's and the validation's) and one trajectory, for
-    continuous control or, with ``sampled``, for a sampled-data controller. A sweep calls this
+    continuous control (by ``solver.method``) or, with ``sampled``, for a sampled-data
+    controller. A sweep calls this
     once before its workers run them, so that they load the cache instead of each compiling
     the same kernels at the same time.
     """
     ctrl = make_controller("msmc")
     if sampled:
         ctrl = type(ctrl)(sample_time=1e-3)
-    scenario = Scenario(duration=2e-3)
+    scenario = Scenario(duration=2e-3, solver=SolverSettings(method=method))
     gains = ctrl.bounds_array().mean(axis=1)
     sse_batch(scenario, ctrl, gains[None, :])
     simulate(scenario, ctrl, gains)

@@ -207,23 +207,29 @@ def _hydras_basic_sweeper() -> type[BasicSweeper]:
 
 
 def compile_kernels(plan: Plan) -> None:
-    """Compile the kernels the plan's pending jobs run (continuous and/or sampled-data
-    control), or load them from the cache; nothing when every job is up to date. Then the
-    workers :func:`start_workers` started load them too, while the launch starts."""
-    kinds = sorted({job.config.get("controller", {}).get("sample_time") is not None
-                    for job in plan.jobs if not job.up_to_date})
+    """Compile the kernels the plan's pending jobs run (continuous control by solver method,
+    and/or sampled-data control), or load them from the cache; nothing when every job is up
+    to date. Then the workers :func:`start_workers` started load them too, while the launch
+    starts."""
+    kinds = sorted({_kernel_kind(job.config) for job in plan.jobs if not job.up_to_date})
     _load_kernels(kinds)
     if kinds:
         _on_each_early_worker(_load_kernels, kinds)
 
 
-def _load_kernels(kinds: Sequence[bool]) -> int:
-    """Compile or load the kernels of continuous (False) and sampled-data (True) control,
-    and the recording's; returns the process's pid."""
+def _kernel_kind(config: dict) -> tuple[bool, str]:
+    """(sampled-data control, solver method) of a job's config: what its kernels depend on."""
+    sampled = config.get("controller", {}).get("sample_time") is not None
+    return sampled, "rodas" if sampled else str(config.get("solver", {}).get("method", "rodas"))
+
+
+def _load_kernels(kinds: Sequence[tuple[bool, str]]) -> int:
+    """Compile or load the kernels of each (sampled-data control, solver method) kind, and
+    the recording's; returns the process's pid."""
     from eha.simulator import compile_kernels as compile_eha
 
-    for sampled in kinds:
-        compile_eha(sampled=sampled)
+    for sampled, method in kinds:
+        compile_eha(sampled=sampled, method=method)
     if kinds:
         from .recording import compile_thinning
 

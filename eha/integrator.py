@@ -364,14 +364,13 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
               rtol, atol, h_max, max_steps, position_limit, explicit_rtol, samples_out):
     """Integrate the closed loop from rest over [0, duration] and score it.
 
-    With ``explicit_rtol`` > 0 (``solver.method: auto``), a step where the reaching law does
-    not act takes DOP853 instead of RODAS: where S is outside the boundary layer (its rate is
-    then K, at most a few thousand 1/s) or the valve is saturated (the loop is open), the loop
-    is not stiff, and an explicit pair of order 8 takes fewer and cheaper steps (no Jacobian,
-    no LU) than RODAS on the lightly damped oscillations there. Inside the layer with the
-    valve free, S decays at Q/phi + K (up to 1e6 1/s) and RODAS takes the step. The branches
-    decide, so the choice needs no stiffness estimate, and both methods share the
-    switching-point handling.
+    Its variant :data:`integrate_auto` (``solver.method: auto``) may take DOP853 steps where
+    S is outside the boundary layer: there the reaching law's stiffness is gone (S decays at
+    K, at most a few thousand 1/s), and on the lightly damped oscillations an explicit pair of
+    order 8 takes far fewer steps than RODAS, each without a Jacobian or an LU. It is tried
+    after RODAS steps there and kept while its steps are EXPLICIT_GAIN times as long as
+    RODAS's; inside the layer (S decays at Q/phi + K, up to 1e6 1/s) every step is RODAS's.
+    Both methods share the held branches and the switching-point handling.
 
     Parameters
     ----------
@@ -402,7 +401,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
     position_limit : float
         |x1| beyond this, cm, counts as divergence.
     explicit_rtol : float
-        Relative tolerance of the explicit steps; 0 for RODAS throughout.
+        Relative tolerance of :data:`integrate_auto`'s DOP853 steps; unused here.
     samples_out : ndarray
         (n_samples, 4) buffer for the state at the sample times, or a (0, 4) array to skip.
 
@@ -514,7 +513,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
             if _AUTO and explicit:
                 for i in range(n):
                     k_explicit[0, i] = f0[i]
-                stage_margin, stage_c = _explicit_stages(1, _DOP_STAGES, t, h, y, k_explicit, y_new, f_stage,
+                stage_margin, stage_c = _explicit_stages(1, _DOP_STAGES, t, h, y, k_explicit, y_stage, f_stage,
                                                          r_end, gains, ctrl, pm, p, ref, base_load, lp, u_max,
                                                          layer, valve)
                 norm = 0.0 if _explicit_solution(h, y, k_explicit, y_new) else math.inf

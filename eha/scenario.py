@@ -44,7 +44,10 @@ class SolverSettings:
         others RODAS steps (see :func:`eha.integrator.integrate`).
     explicit_rtol : float
         Relative tolerance of the DOP853 steps under ``"auto"`` (absolute ones: ``atol``).
-        Tighter than ``rtol`` because ... (see the README).
+        Tighter than ``rtol``: at the CSMC's ringing optimum (400 periods of an undamped
+        oscillation) the explicit steps' error accumulates; 1e-6 keeps the SSE within 3e-4
+        of the converged one there, 1e-4 does not keep it within 1e-3
+        (``tests/eha/test_dop853.py``).
     """
 
     rtol: float = 1e-5

@@ -18,6 +18,10 @@ reference's breakpoints, where r''' jumps, and on the load's.
 
 Samples on the regular grid t_k = k Ts come from cubic Hermite interpolation between accepted
 steps (third order, matching the embedded error estimate), so the step size is not tied to Ts.
+
+``integrate_auto`` (``solver.method: auto``) is the same loop that may take Dormand and
+Prince's explicit DOP853 steps (eha/dop853.py) where S is outside the boundary layer, with its
+dense output at the samples; see :func:`integrate`.
 """
 
 from __future__ import annotations

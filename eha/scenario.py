@@ -39,9 +39,9 @@ class SolverSettings:
         steps than 1e-5 and keeps poorly damped runs within 0.02 % of a converged solution
         (0.13 % at 1e-5).
     method : str
-        ``"rodas"``: every step is a RODAS step. ``"auto"``: steps where the reaching law does
-        not act (S outside the boundary layer, or the valve saturated) are DOP853 steps, the
-        others RODAS steps (see :func:`eha.integrator.integrate`).
+        ``"rodas"``: every step is a RODAS step. ``"auto"``: where S is outside the boundary
+        layer (the reaching law's stiffness gone), DOP853 steps wherever they come out at least
+        twice as long as RODAS's; RODAS steps elsewhere (:data:`eha.integrator.integrate_auto`).
     explicit_rtol : float
         Relative tolerance of the DOP853 steps under ``"auto"`` (absolute ones: ``atol``).
         Tighter than ``rtol``: at the CSMC's ringing optimum (400 periods of an undamped

@@ -294,10 +294,9 @@ def compile_kernels(sampled: bool = False, method: str = "rodas") -> None:
     """Compile the kernels of a tuning job, or load them from numba's cache.
 
     A batch of SSEs (the optimiser's and the validation's) and one trajectory, for
-    continuous control (by ``solver.method``) or, with ``sampled``, for a sampled-data
-    controller. A sweep calls this
-    once before its workers run them, so that they load the cache instead of each compiling
-    the same kernels at the same time.
+    continuous control with ``method`` (``solver.method``) or, with ``sampled``, for a
+    sampled-data controller. A sweep calls this once before its workers run them, so that
+    they load the cache instead of each compiling the same kernels at the same time.
     """
     ctrl = make_controller("msmc")
     if sampled:

@@ -86,15 +86,20 @@ from pipeline import launch, sweep
 from eha import simulator
 continuous = sweep.plan("run", ["-m", "seed=0,1", "name=continuous"])
 sampled = sweep.plan("run", ["-m", "seed=0,1", "controller.sample_time=0.001", "name=sampled"])
+auto = sweep.plan("run", ["-m", "seed=0,1", "solver.method=auto", "name=auto"])
 launch.compile_kernels(dataclasses.replace(continuous, jobs=continuous.jobs + sampled.jobs))
 from pipeline import recording
 kernels = [simulator._sse_batch_continuous, simulator._sse_batch_sampled, simulator.integrate,
            simulator.integrate_sampled, simulator._controls_at_samples, recording._thin_run]
-print(json.dumps([len(k.signatures) for k in kernels]))
+auto_kernels = [simulator._sse_batch_auto, simulator.integrate_auto]
+print(json.dumps([len(k.signatures) for k in kernels + auto_kernels]))
+launch.compile_kernels(auto)
+print(json.dumps([len(k.signatures) for k in auto_kernels]))
 """
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert json.loads(proc.stdout.splitlines()[-1]) == [1, 1, 1, 1, 1, 1]
+    # solver.method=auto's kernels only for a sweep whose jobs use it
+    assert [json.loads(line) for line in proc.stdout.splitlines()[-2:]] == [[1, 1, 1, 1, 1, 1, 0, 0], [1, 1]]
 
 
 _SET_STATE = """

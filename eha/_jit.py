@@ -46,7 +46,7 @@ def kernel_variant(dispatcher, name: str, **constants):
     """A kernel of ``dispatcher``'s Python function with some of its module globals replaced
     (by name), cached under ``name``: numba prunes the branches a constant global decides
     before typing, so each variant compiles only its own code paths."""
-    function = dispatcher.py_func
+    function = getattr(dispatcher, "py_func", dispatcher)  # NUMBA_DISABLE_JIT: the function itself
     clone = types.FunctionType(function.__code__, dict(function.__globals__, **constants), name,
                                function.__defaults__, function.__closure__)
     clone.__qualname__, clone.__doc__, clone.__module__ = name, function.__doc__, function.__module__

@@ -6,6 +6,9 @@ The accuracy of both methods against the converged reference is in test_accuracy
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -85,3 +88,22 @@ def test_a_bad_method_is_named_with_the_choices():
         eha.SolverSettings(method="dop")
     with pytest.raises(ValueError, match=r"solver.explicit_rtol must be in \(0, 1\)"):
         eha.SolverSettings(explicit_rtol=0.0)
+
+
+def test_both_methods_run_interpreted_as_compiled():
+    # NUMBA_DISABLE_JIT=1 (debugging, and benchmarks/bench_simulator.py's plain-Python baseline)
+    # runs the kernels as Python: integrate_auto, a variant of integrate's function, too
+    code = """
+import dataclasses, eha
+scenario = eha.Scenario(duration=0.05)
+for method in ("rodas", "auto"):
+    print(repr(eha.sse(dataclasses.replace(scenario, solver=eha.SolverSettings(method=method)), "csmc",
+                       {gains!r})))
+""".format(gains=CSMC_OPTIMUM)
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    scenario = eha.Scenario(duration=0.05)
+    compiled = [eha.sse(_auto(scenario) if method == "auto" else scenario, "csmc", CSMC_OPTIMUM)
+                for method in ("rodas", "auto")]
+    assert [float(line) for line in proc.stdout.split()] == compiled

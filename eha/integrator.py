@@ -145,6 +145,21 @@ def _lu_solve(a, piv, b):
 
 
 @kernel(inline="always")
+def step_divisor(ratio):
+    """h_old / h_new of the step-size control from its raw ratio, within [1/FAC_GROW,
+    1/FAC_SHRINK] (a step grows at most FAC_GROW-fold, shrinks at most to FAC_SHRINK)."""
+    return max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, ratio))
+
+
+@kernel(inline="always")
+def _retry_length(h, norm, exponent):
+    """The next attempt's length after a step of length ``h`` rejected with the scaled error
+    ``norm``, by the controller's ``exponent`` (Hairer and Wanner's: 1/4 for RODAS, 1/8 for
+    DOP853); a non-finite step shrinks tenfold."""
+    return h / (step_divisor(norm ** exponent / SAFETY) if norm < math.inf else 10.0)
+
+
+@kernel(inline="always")
 def _hermite(theta, h, y0, y1, f0, f1):
     return ((1.0 - theta) * y0 + theta * y1
             + theta * (theta - 1.0) * ((1.0 - 2.0 * theta) * (y1 - y0) + (theta - 1.0) * h * f0 + theta * h * f1))
@@ -500,6 +515,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                     choose = False
                 margin_start = _margin(S, u_demand, phi, u_max, layer, valve)
                 explicit = _AUTO and prefer_explicit and (layer == ABOVE or layer == BELOW)
+                exponent = 0.125 if explicit else 0.25  # of the step-size control
                 if not explicit:
                     _jacobian(t, y, f0, r, r1, r2, r3, F, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer,
                               valve, jac, ft, f1)
@@ -526,9 +542,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                                                           base_load, lp, u_max, layer, valve, rtol, atol, w, piv,
                                                           work, y_new)
             if not norm <= 1.0:
-                # new step h / fac, fac in [1/FAC_GROW, 1/FAC_SHRINK], Hairer and Wanner's RODAS;
-                # a non-finite step shrinks tenfold
-                h /= max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.25 / SAFETY)) if norm < math.inf else 10.0
+                h = _retry_length(h, norm, exponent)
                 shortened = True
                 aimed = False
                 continue
@@ -540,7 +554,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                     k_explicit[_DOP_STAGES, i] = f1[i]
                 norm = _explicit_error(h, y, y_new, k_explicit, explicit_rtol, atol)
                 if not norm <= 1.0:
-                    h /= max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.125 / SAFETY)) if norm < math.inf else 10.0
+                    h = _retry_length(h, norm, exponent)
                     shortened = True
                     aimed = False
                     continue
@@ -648,10 +662,10 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         if explicit != was_explicit:
             have_prev = False
         was_explicit = explicit
-        fac = max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** (0.125 if explicit else 0.25) / SAFETY))
+        fac = step_divisor(norm ** exponent / SAFETY)
         if have_prev and not explicit:
             fac_pred = (h_prev / h_step) * (norm * norm / err_prev) ** 0.25 / SAFETY
-            fac = max(fac, max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, fac_pred)))
+            fac = max(fac, step_divisor(fac_pred))
         have_prev = True
         h_prev = h_step
         err_prev = max(1e-2, norm)

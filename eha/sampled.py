@@ -21,7 +21,7 @@ import numpy as np
 from ._jit import kernel
 from .closed_loop import inputs_at
 from .controllers import control_law
-from .integrator import DIVERGED, FAC_GROW, FAC_SHRINK, OK, SAFETY, STEP_LIMIT, STEP_UNDERFLOW
+from .integrator import DIVERGED, OK, SAFETY, STEP_LIMIT, STEP_UNDERFLOW, step_divisor
 from .load import load_at
 from .plant import parameter_values, plant_derivatives
 
@@ -155,7 +155,7 @@ def integrate_sampled(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, s
                     return math.inf, STEP_UNDERFLOW, n_steps
                 t_end = stop * (1.0 - _EPS) if (last and on_jump) else t + h_step
                 y_new, k7, norm = _dopri_step(t, h_step, t_end, y, k1, u, base_load, lp, p, rtol, atol)
-                fac = 10.0 if norm == math.inf else max(1.0 / FAC_GROW, min(1.0 / FAC_SHRINK, norm ** 0.2 / SAFETY))
+                fac = 10.0 if norm == math.inf else step_divisor(norm ** 0.2 / SAFETY)
                 if norm <= 1.0:
                     h_wanted = min(h_step / fac, h_max) if not last else max(h_wanted, min(h_step / fac, h_max))
                     break

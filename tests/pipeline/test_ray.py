@@ -29,10 +29,19 @@ N_JOBS = 4
 VOLATILE = ("wall_time_s", "timings_s", "finished_at", "files")
 
 
+_handed_out: set[int] = set()
+
+
 def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A free port, never one handed out before: the OS may return a port just closed again,
+    and Ray refuses to start when two of its components get the same one."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _handed_out:
+            _handed_out.add(port)
+            return port
 
 
 def _ray_env(token: str) -> dict[str, str]:

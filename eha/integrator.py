@@ -106,7 +106,10 @@ _SQRT_EPS = math.sqrt(_EPS)
 
 @kernel(inline="always")
 def _lu_factor(a, piv):
-    """In-place LU with partial pivoting of a small dense matrix; False if singular."""
+    """In-place LU with partial pivoting of a small dense matrix; False if singular.
+
+    The diagonal holds the pivots' reciprocals, so that the six solves of a step multiply
+    instead of dividing (a division's latency, in a chain, was a quarter of their time)."""
     n = a.shape[0]
     for col in range(n):
         best = col
@@ -119,8 +122,10 @@ def _lu_factor(a, piv):
         if best != col:
             for j in range(n):
                 a[col, j], a[best, j] = a[best, j], a[col, j]
+        inverse = 1.0 / a[col, col]
+        a[col, col] = inverse
         for row in range(col + 1, n):
-            a[row, col] /= a[col, col]
+            a[row, col] *= inverse
             factor = a[row, col]
             for j in range(col + 1, n):
                 a[row, j] -= factor * a[col, j]
@@ -129,7 +134,7 @@ def _lu_factor(a, piv):
 
 @kernel(inline="always")
 def _lu_solve(a, piv, b):
-    """Solve in place with the factors of :func:`_lu_factor`."""
+    """Solve in place with the factors of :func:`_lu_factor` (reciprocal pivots)."""
     n = a.shape[0]
     for i in range(n):
         j = piv[i]
@@ -141,7 +146,7 @@ def _lu_solve(a, piv, b):
     for i in range(n - 1, -1, -1):
         for j in range(i + 1, n):
             b[i] -= a[i, j] * b[j]
-        b[i] /= a[i, i]
+        b[i] *= a[i, i]
 
 
 @kernel(inline="always")

@@ -39,9 +39,10 @@ class SolverSettings:
         steps than 1e-5 and keeps poorly damped runs within 0.02 % of a converged solution
         (0.13 % at 1e-5).
     method : str
-        ``"rodas"``: every step is a RODAS step. ``"auto"``: where S is outside the boundary
-        layer (the reaching law's stiffness gone), DOP853 steps wherever they come out at least
-        twice as long as RODAS's; RODAS steps elsewhere (:data:`eha.integrator.integrate_auto`).
+        ``"auto"`` (default since 0.3.0): where S is outside the boundary layer (the reaching
+        law's stiffness gone), DOP853 steps wherever they come out at least twice as long as
+        RODAS's; RODAS steps elsewhere (:data:`eha.integrator.integrate_auto`). ``"rodas"``:
+        every step is a RODAS step (the default of 0.2.0).
     explicit_rtol : float
         Relative tolerance of the DOP853 steps under ``"auto"`` (absolute ones: ``atol``).
         Tighter than ``rtol``: at the CSMC's ringing optimum (400 periods of an undamped
@@ -56,7 +57,7 @@ class SolverSettings:
     max_steps: int = 200_000
     position_limit: float = 1e3
     sampled_rtol: float = 1e-6
-    method: str = "rodas"
+    method: str = "auto"
     explicit_rtol: float = 1e-6
 
     def __post_init__(self) -> None:

@@ -290,7 +290,7 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     )
 
 
-def compile_kernels(sampled: bool = False, method: str = "rodas") -> None:
+def compile_kernels(sampled: bool = False, method: str = SolverSettings.method) -> None:
     """Compile the kernels of a tuning job, or load them from numba's cache.
 
     A batch of SSEs (the optimiser's and the validation's) and one trajectory, for

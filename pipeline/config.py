@@ -124,7 +124,7 @@ class SolverConf:
     h_max: float = 0.05
     max_steps: int = 200_000
     sampled_rtol: float = 1e-6  # between the samples of a digital controller
-    method: str = "rodas"  # rodas | auto (DOP853 where S is outside the boundary layer)
+    method: str = "auto"  # auto (DOP853 where S is outside the boundary layer) | rodas
     explicit_rtol: float = 1e-6  # of the DOP853 steps under method auto
 
 
@@ -411,7 +411,7 @@ def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stre
 # Keys added after results were first published, with the value that reproduces them: at that
 # value a key is left out of the hash, so existing results keep their hash (and are reused).
 _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0,
-            ("solver", "sampled_rtol"): 1e-6, ("solver", "method"): "rodas", ("solver", "explicit_rtol"): 1e-6,
+            ("solver", "sampled_rtol"): 1e-6, ("solver", "method"): "auto", ("solver", "explicit_rtol"): 1e-6,
             ("plant", "valve_flow"): "paper"}
 
 

@@ -220,7 +220,11 @@ def compile_kernels(plan: Plan) -> None:
 def _kernel_kind(config: dict) -> tuple[bool, str]:
     """(sampled-data control, solver method) of a job's config: what its kernels depend on."""
     sampled = config.get("controller", {}).get("sample_time") is not None
-    return sampled, "rodas" if sampled else str(config.get("solver", {}).get("method", "rodas"))
+    from eha import SolverSettings
+
+    # a job config leaves out the default method (config._NEUTRAL)
+    method = str(config.get("solver", {}).get("method", SolverSettings.method))
+    return sampled, "rodas" if sampled else method
 
 
 def _load_kernels(kinds: Sequence[tuple[bool, str]]) -> int:

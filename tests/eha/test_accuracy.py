@@ -17,6 +17,13 @@ TOLERANCE = 1e-3  # relative SSE error allowed against the reference (0.1 %)
 # the CSMC at the all-high or all-zero corner tracks to rounding level (SSE 1e-17 to 1e-7 cm^2
 # depending on the solver's atol), where a relative error is meaningless.
 SSE_FLOOR = 1e-6
+# ... except at the all-zero corner without load: no feedback at all (c = Q = K = 0), so S' = 0
+# and the tracking error is the double integral of whatever S the solver's local errors leave
+# (1e-6 to 1e-5 cm/s, within atol), 3e-4 cm at 8 s. Its SSE, 1e-7 to 1e-4 cm^2, does not
+# converge with rtol for either version (0.2.0: 3.8e-7, 2.3e-5, 2.5e-7, 1.2e-5 at rtol 1e-5 to
+# 1e-8; 0.3.0: 9.6e-5, 1.7e-5, 9.6e-5, 1.1e-6), against 4.2e-7 converged; an RMS error of
+# 1e-4 cm, a ten-thousandth of the step, is what it is checked for.
+UNCONTROLLED_SSE_FLOOR = 1e-3
 CONTROLLERS = ("msmc", "csmc")
 METHODS = eha.scenario.METHODS  # RODAS throughout, and DOP853 where the loop is not stiff
 
@@ -53,7 +60,8 @@ def _check_against_reference(scenario, controller, gains):
     assert np.all(ours.status == OK), ours.status
     for g, value in zip(gains, ours.sse):
         reference, _ = lsoda_sse(scenario, controller, g)
-        assert value == pytest.approx(reference, rel=TOLERANCE, abs=SSE_FLOOR), (controller, g, value, reference)
+        floor = UNCONTROLLED_SSE_FLOOR if not np.any(g) else SSE_FLOOR
+        assert value == pytest.approx(reference, rel=TOLERANCE, abs=floor), (controller, g, value, reference)
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -1,4 +1,4 @@
-"""``solver.method: auto``: DOP853's tableau, and where the integrator takes its steps.
+"""``solver.method: auto`` (the default): DOP853's tableau, and where the integrator takes its steps.
 
 The accuracy of both methods against the converged reference is in test_accuracy.py.
 """
@@ -29,6 +29,14 @@ def _auto(scenario: eha.Scenario, **solver) -> eha.Scenario:
     return dataclasses.replace(scenario, solver=dataclasses.replace(scenario.solver, method="auto", **solver))
 
 
+def _rodas(scenario: eha.Scenario) -> eha.Scenario:
+    return dataclasses.replace(scenario, solver=dataclasses.replace(scenario.solver, method="rodas"))
+
+
+def test_auto_is_the_default():
+    assert eha.SolverSettings().method == "auto"
+
+
 @pytest.mark.parametrize("name", ["A", "B", "C", "E3", "E5", "D"])
 def test_tableau_is_scipys(name):
     np.testing.assert_array_equal(getattr(dop853, name), getattr(scipy_dop853, name))
@@ -45,7 +53,7 @@ def test_tableau_has_order_8_on_a_linear_problem():
 def test_the_ringing_csmc_optimum_takes_fewer_steps_and_keeps_its_accuracy():
     scenario = eha.Scenario()
     reference, _ = lsoda_sse(scenario, "csmc", CSMC_OPTIMUM)
-    rodas = eha.sse_batch(scenario, "csmc", [CSMC_OPTIMUM])
+    rodas = eha.sse_batch(_rodas(scenario), "csmc", [CSMC_OPTIMUM])
     auto = eha.sse_batch(_auto(scenario), "csmc", [CSMC_OPTIMUM])
     assert auto.n_steps[0] < 0.4 * rodas.n_steps[0]
     assert auto.sse[0] == pytest.approx(reference, rel=3e-4)
@@ -54,7 +62,7 @@ def test_the_ringing_csmc_optimum_takes_fewer_steps_and_keeps_its_accuracy():
 def test_inside_the_boundary_layer_the_steps_stay_rodas():
     # the stiff MSMC optimum: an explicit method would need about 100,000 steps there
     scenario = eha.Scenario()
-    rodas = eha.sse_batch(scenario, "msmc", [MSMC_OPTIMUM])
+    rodas = eha.sse_batch(_rodas(scenario), "msmc", [MSMC_OPTIMUM])
     auto = eha.sse_batch(_auto(scenario), "msmc", [MSMC_OPTIMUM])
     assert auto.n_steps[0] < 1.2 * rodas.n_steps[0]
     assert auto.sse[0] == pytest.approx(rodas.sse[0], rel=3e-4)
@@ -65,10 +73,10 @@ def test_dense_output_gives_every_state_at_the_samples():
     # ringing optimum they match the same run under tight tolerances sample by sample
     scenario = eha.Scenario(duration=1.0)
     tight = dataclasses.replace(scenario, solver=eha.SolverSettings(rtol=1e-9, atol=(1e-11, 1e-10, 1e-7, 1e-13),
-                                                                   max_steps=2_000_000))
+                                                                   max_steps=2_000_000, method="rodas"))
     auto = eha.simulate(_auto(scenario), "csmc", CSMC_OPTIMUM)
     converged = eha.simulate(tight, "csmc", CSMC_OPTIMUM)
-    assert auto.n_steps < 0.5 * eha.simulate(scenario, "csmc", CSMC_OPTIMUM).n_steps
+    assert auto.n_steps < 0.5 * eha.simulate(_rodas(scenario), "csmc", CSMC_OPTIMUM).n_steps
     for name, scale in (("x1", 1.0), ("x2", 30.0), ("x3", 2000.0), ("z", 1.0)):
         np.testing.assert_allclose(getattr(auto, name), getattr(converged, name), rtol=0, atol=2e-4 * scale,
                                    err_msg=name)
@@ -104,6 +112,6 @@ for method in ("rodas", "auto"):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
     scenario = eha.Scenario(duration=0.05)
-    compiled = [eha.sse(_auto(scenario) if method == "auto" else scenario, "csmc", CSMC_OPTIMUM)
+    compiled = [eha.sse(_auto(scenario) if method == "auto" else _rodas(scenario), "csmc", CSMC_OPTIMUM)
                 for method in ("rodas", "auto")]
     assert [float(line) for line in proc.stdout.split()] == compiled

@@ -84,10 +84,10 @@ def test_config_hash_depends_on_results_not_bookkeeping():
     assert config_hash(_cfg("algo.options.alpha=3")) != base
     # A preset that sets particles/iterations hashes like the explicit keys.
     assert config_hash(_cfg("budget=i5_t10")) == config_hash(_cfg("particles=5", "iterations=10"))
-    # solver.method came later: its default leaves the hash as it was, its other choice does not
-    assert config_hash(_cfg("solver.method=rodas")) == base
-    auto = config_hash(_cfg("solver.method=auto"))
-    assert auto != base and config_hash(_cfg("solver.method=auto", "solver.explicit_rtol=1e-7")) not in (base, auto)
+    # solver.method's default is left out of the hash, its other choice is not
+    assert config_hash(_cfg("solver.method=auto")) == base
+    rodas = config_hash(_cfg("solver.method=rodas"))
+    assert rodas != base and config_hash(_cfg("solver.explicit_rtol=1e-7")) not in (base, rodas)
 
 
 def test_a_bad_solver_method_is_named_with_its_choices():
@@ -161,9 +161,10 @@ def test_progress_and_summary_count_only_this_configs_results(tmp_path):
     assert status == 1 and "1 failed" in summary and "boom" in summary
 
 
-#: config_hash of ``algo=pso`` (otherwise the default job), computed on the code before the
-#: baselines (de, cmaes, random) were added: adding algo choices must change no existing hash.
-PSO_HASH_BEFORE_BASELINES = "ff67024dedb90f160e870d4e4a9df9106e134c68b24c62982aff3647992bcd5e"
+#: config_hash of ``algo=pso`` (otherwise the default job): adding algo choices must change no
+#: existing hash. 0.2.0's, computed on the code before the baselines (de, cmaes, random) were
+#: added, was ff67024d...; this is 0.3.0's (the version is part of every hash).
+PSO_HASH_BEFORE_BASELINES = "23a06091b1c7ecd93e1e26c3931cb9b5d1c3e55f351c46f03d30cd161355ed7d"
 
 
 def test_adding_the_baselines_changes_no_existing_hash():

@@ -84,21 +84,21 @@ def test_the_launcher_compiles_the_kernels_its_jobs_run(tmp_path):
 import dataclasses, json
 from pipeline import launch, sweep
 from eha import simulator
-continuous = sweep.plan("run", ["-m", "seed=0,1", "name=continuous"])
+default = sweep.plan("run", ["-m", "seed=0,1", "name=default"])
 sampled = sweep.plan("run", ["-m", "seed=0,1", "controller.sample_time=0.001", "name=sampled"])
-auto = sweep.plan("run", ["-m", "seed=0,1", "solver.method=auto", "name=auto"])
-launch.compile_kernels(dataclasses.replace(continuous, jobs=continuous.jobs + sampled.jobs))
+rodas = sweep.plan("run", ["-m", "seed=0,1", "solver.method=rodas", "name=rodas"])
+launch.compile_kernels(dataclasses.replace(default, jobs=default.jobs + sampled.jobs))
 from pipeline import recording
-kernels = [simulator._sse_batch_continuous, simulator._sse_batch_sampled, simulator.integrate,
+kernels = [simulator._sse_batch_auto, simulator._sse_batch_sampled, simulator.integrate_auto,
            simulator.integrate_sampled, simulator._controls_at_samples, recording._thin_run]
-auto_kernels = [simulator._sse_batch_auto, simulator.integrate_auto]
-print(json.dumps([len(k.signatures) for k in kernels + auto_kernels]))
-launch.compile_kernels(auto)
-print(json.dumps([len(k.signatures) for k in auto_kernels]))
+rodas_kernels = [simulator._sse_batch_continuous, simulator.integrate]
+print(json.dumps([len(k.signatures) for k in kernels + rodas_kernels]))
+launch.compile_kernels(rodas)
+print(json.dumps([len(k.signatures) for k in rodas_kernels]))
 """
     proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    # solver.method=auto's kernels only for a sweep whose jobs use it
+    # solver.method=rodas's kernels only for a sweep whose jobs use it
     assert [json.loads(line) for line in proc.stdout.splitlines()[-2:]] == [[1, 1, 1, 1, 1, 1, 0, 0], [1, 1]]
 
 
@@ -231,7 +231,7 @@ loaded = [future.result() for future in launch._preparing[prepared:]]
 
 def probe():
     from eha import simulator
-    return os.getpid(), len(simulator._sse_batch_continuous.signatures), len(simulator.integrate.signatures)
+    return os.getpid(), len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)
 
 
 probes = []

@@ -147,8 +147,8 @@ def main() -> None:
                         help="skip the comparison at the tuned optima (about 5 s)")
     parser.add_argument("--no-plain-python", dest="py_func", action="store_false",
                         help="skip the LSODA baseline with the equations as plain Python (about 4 s per controller)")
-    parser.add_argument("--method", choices=eha.scenario.METHODS, default="rodas",
-                        help="solver.method of ours (auto: DOP853 where S is outside the boundary layer)")
+    parser.add_argument("--method", choices=eha.scenario.METHODS, default=eha.SolverSettings.method,
+                        help="solver.method of ours (default auto: DOP853 where S is outside the boundary layer)")
     args = parser.parse_args()
 
     scenario = eha.Scenario(solver=eha.SolverSettings(method=args.method))

@@ -408,8 +408,9 @@ def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stre
     return scenario, controller
 
 
-# Keys added after results were first published, with the value that reproduces them: at that
-# value a key is left out of the hash, so existing results keep their hash (and are reused).
+# Keys added after results were first published, with the value that reproduced them when they
+# came (solver.method: its default, auto since 0.3.0, whose version changed every hash): at that
+# value a key is left out of the hash, so adding a key keeps existing results' hashes.
 _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0,
             ("solver", "sampled_rtol"): 1e-6, ("solver", "method"): "auto", ("solver", "explicit_rtol"): 1e-6,
             ("plant", "valve_flow"): "paper"}

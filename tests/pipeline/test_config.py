@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 
+import eha
 from pipeline import progress, sweep
-from pipeline.config import config_hash, register_schemas
+from pipeline.config import _NEUTRAL, SolverConf, config_hash, register_schemas
 from pipeline.job import clean_stale_temps
 from pipeline.results import is_up_to_date, load_result
 
@@ -88,6 +90,16 @@ def test_config_hash_depends_on_results_not_bookkeeping():
     assert config_hash(_cfg("solver.method=auto")) == base
     rodas = config_hash(_cfg("solver.method=rodas"))
     assert rodas != base and config_hash(_cfg("solver.explicit_rtol=1e-7")) not in (base, rodas)
+
+
+def test_the_configs_solver_defaults_are_the_simulators():
+    # the schema's defaults are written out beside eha's: a job run from the command line must
+    # integrate as eha.simulate does by default (0.3.0 changed solver.method in both places)
+    ours = {f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            for f in dataclasses.fields(SolverConf)}
+    theirs = dataclasses.asdict(eha.SolverSettings())
+    assert {k: tuple(v) if isinstance(v, list) else v for k, v in ours.items()} == {k: theirs[k] for k in ours}
+    assert _NEUTRAL[("solver", "method")] == eha.SolverSettings.method
 
 
 def test_a_bad_solver_method_is_named_with_its_choices():

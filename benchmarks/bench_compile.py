@@ -1,9 +1,10 @@
 """Compile time of the simulator's kernels, and the first run on a fresh clone, with numba's
-stock inliner against eha's (``eha/_inlining.py``), alternating, each in a fresh process with
-an empty numba cache.
+own inliner and SSA reconstruction against eha's (``eha/_inlining.py``, ``eha/_ssa.py``),
+alternating, each in a fresh process with an empty numba cache.
 
     python benchmarks/bench_compile.py               # the kernels a tuning job runs, 3 pairs
     python benchmarks/bench_compile.py --first-run   # the quick start's run on a fresh clone, 2 pairs
+    python benchmarks/bench_compile.py --stock ssa   # numba's SSA only as the baseline
 
 The kernels' machine code must be the same both ways; the benchmark compares the integrator's
 assembly (up to the counter in its mangled name) and fails if it differs.
@@ -38,13 +39,19 @@ print(seconds, hashlib.sha256(asm.encode()).hexdigest())
 QUICK_START = ["-m", "pipeline", "run", "-m", "algo=pso,gsa,psogsa"]
 
 
-def _environment(stock: bool, cache: str, code: Path = ROOT) -> dict[str, str]:
-    """The environment of a run of ``code``'s eha with an empty numba ``cache``."""
-    return dict(os.environ, NUMBA_CACHE_DIR=cache, EHA_STOCK_INLINER="1" if stock else "0",
+#: eha's compile-time replacements of numba's passes, by name -> the variable that switches it off
+PATCHES = {"inliner": "EHA_STOCK_INLINER", "ssa": "EHA_STOCK_SSA"}
+
+
+def _environment(stock: tuple[str, ...], cache: str, code: Path = ROOT) -> dict[str, str]:
+    """The environment of a run of ``code``'s eha with an empty numba ``cache`` and numba's own
+    passes for the ``stock`` ones of :data:`PATCHES`."""
+    switches = {variable: "1" if name in stock else "0" for name, variable in PATCHES.items()}
+    return dict(os.environ, NUMBA_CACHE_DIR=cache, **switches,
                 PYTHONPATH=os.pathsep.join(filter(None, [str(code), os.environ.get("PYTHONPATH", "")])))
 
 
-def compile_once(stock: bool) -> tuple[float, str]:
+def compile_once(stock: tuple[str, ...]) -> tuple[float, str]:
     """(s to import eha and compile a job's kernels, hash of the integrator's assembly)."""
     with tempfile.TemporaryDirectory() as cache:
         out = subprocess.run([sys.executable, "-c", _COMPILE], env=_environment(stock, cache), check=True,
@@ -52,7 +59,7 @@ def compile_once(stock: bool) -> tuple[float, str]:
     return float(out[0]), out[1]
 
 
-def first_run_once(stock: bool) -> float:
+def first_run_once(stock: tuple[str, ...]) -> float:
     """s of the quick start's ``python -m pipeline run -m algo=pso,gsa,psogsa`` in a fresh
     clone of HEAD, with an empty numba cache."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -69,25 +76,29 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--first-run", action="store_true", help="time the quick start's run on a fresh clone")
     parser.add_argument("--pairs", type=int, default=None, help="alternating stock/ours pairs (default 3, 2)")
+    parser.add_argument("--stock", nargs="+", choices=sorted(PATCHES), default=sorted(PATCHES),
+                        help="numba's own passes in the baseline (default: all of them)")
     args = parser.parse_args(argv)
+    stock = tuple(args.stock)
     pairs = args.pairs or (2 if args.first_run else 3)
     times: dict[str, list[float]] = {"stock": [], "eha": []}
     hashes: set[str] = set()
     for _ in range(pairs):
         for label in ("stock", "eha"):
             if args.first_run:
-                times[label].append(first_run_once(label == "stock"))
+                times[label].append(first_run_once(stock if label == "stock" else ()))
             else:
-                seconds, digest = compile_once(label == "stock")
+                seconds, digest = compile_once(stock if label == "stock" else ())
                 times[label].append(seconds)
                 hashes.add(digest)
             print(f"{label:>5}: {times[label][-1]:6.1f} s", flush=True)
     if len(hashes) > 1:
-        print(f"the integrator's machine code differs between the two inliners: {sorted(hashes)}")
+        print(f"the integrator's machine code differs with numba's own {'/'.join(stock)}: {sorted(hashes)}")
         return 1
     what = "first run on a fresh clone" if args.first_run else "import and compile"
+    names = {"stock": f"numba's own {'/'.join(stock)}", "eha": "eha's passes"}
     for label, values in times.items():
-        print(f"{what}, {label} inliner: median {statistics.median(values):.1f} s of "
+        print(f"{what}, {names[label]}: median {statistics.median(values):.1f} s of "
               f"{[round(v, 1) for v in values]}")
     if hashes:
         print(f"integrator's assembly identical (sha256 {next(iter(hashes))[:12]})")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numba
 
-from . import _inlining
+from . import _inlining, _ssa
 
 
 def configure() -> Path:
@@ -35,6 +35,7 @@ def configure() -> Path:
 
 configure()  # before any kernel is defined
 _inlining.install()
+_ssa.install()
 
 # error_model="numpy": a division by zero gives inf or nan, which the integrator scores as a
 # diverged run, instead of raising inside a batch; it also drops a zero check per division

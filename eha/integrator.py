@@ -538,9 +538,11 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
             if _AUTO and explicit:
                 for i in range(n):
                     k_explicit[0, i] = f0[i]
-                stage_margin, stage_c = _explicit_stages(1, _DOP_STAGES, t, h, y, k_explicit, y_stage, f_stage,
-                                                         r_end, gains, ctrl, pm, p, ref, base_load, lp, u_max,
-                                                         layer, valve)
+                # np.int64: constants would reach the call as literal types, and every pair of
+                # them compiles the stages, with the closed loop inlined, once more (2 s)
+                stage_margin, stage_c = _explicit_stages(np.int64(1), np.int64(_DOP_STAGES), t, h, y, k_explicit,
+                                                         y_stage, f_stage, r_end, gains, ctrl, pm, p, ref,
+                                                         base_load, lp, u_max, layer, valve)
                 norm = 0.0 if _explicit_solution(h, y, k_explicit, y_new) else math.inf
             else:
                 norm, stage_margin, stage_c = _rodas_step(t, h, y, f0, jac, ft, r_end, gains, ctrl, pm, p, ref,
@@ -618,8 +620,8 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         # step, DOP853's dense output after an explicit one.
         h_step = t_new - t
         if _AUTO and explicit and next_sample < n_samples and next_sample * sample_time <= t_new + 1e-12 * max(1.0, t_new):
-            _explicit_stages(_DOP_STAGES + 1, _DOP_EXTENDED, t, h, y, k_explicit, y_stage, f_stage, r_end, gains,
-                             ctrl, pm, p, ref, base_load, lp, u_max, layer, valve)
+            _explicit_stages(np.int64(_DOP_STAGES + 1), np.int64(_DOP_EXTENDED), t, h, y, k_explicit, y_stage,
+                             f_stage, r_end, gains, ctrl, pm, p, ref, base_load, lp, u_max, layer, valve)
             _dense_coefficients(h, y, y_new, k_explicit, poly)
         while next_sample < n_samples:
             ts = next_sample * sample_time

@@ -10,13 +10,13 @@ untyped pipeline ran on a callee.
 from __future__ import annotations
 
 import math
-import re
 
 import numba
 import pytest
 from numba.core import bytecode, inline_closurecall, ir
 
 from eha import _inlining
+from llvm_text import without_names as _without_names
 
 
 def _make_kernel():
@@ -136,16 +136,3 @@ def test_the_copy_module_is_restored_after_an_inlining_that_fails():
     finally:
         _inlining.install()
     assert inline_closurecall.copy is __import__("copy")
-
-
-def _without_names(llvm: str) -> str:
-    """LLVM IR without what numba numbers from process-wide counters: mangled function names
-    (a per-dispatcher id, and the string constants that hold them), the numbers in block labels
-    and value names (its counters of blocks and variables), so that what is left is the
-    instructions, their operands' roles and the constants."""
-    llvm = re.sub(r"\s*;.*$|^source_filename = .*$", "", llvm, flags=re.M)  # comments too
-    llvm = re.sub(r"_ZN[0-9A-Za-z_$]+", "<name>", llvm)
-    llvm = re.sub(r"\[\d+ x i8\] c\"missing Environment", "[n x i8] c\"missing Environment", llvm)
-    llvm = re.sub(r"\bB\d+", "B#", llvm)  # block labels
-    # value names: numbers from numba's counters, and as many version suffixes as renames
-    return re.sub(r"[%@][\w.$\"-]+", lambda name: re.sub(r"(\.?\d+)+", "#", name.group()), llvm)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numba
 
-from . import _inlining, _ssa
+from . import _inlining, _liveness, _ssa
 
 
 def configure() -> Path:
@@ -36,6 +36,7 @@ def configure() -> Path:
 configure()  # before any kernel is defined
 _inlining.install()
 _ssa.install()
+_liveness.install()
 
 # error_model="numpy": a division by zero gives inf or nan, which the integrator scores as a
 # diverged run, instead of raising inside a batch; it also drops a zero check per division

@@ -12,7 +12,7 @@ statements, in the same order; only the blocks where a phi node is placed change
 :func:`install` gives numba a ``_run_ssa`` that indexes once which blocks name each variable and
 runs numba's own two rewrites (its handlers, its phi placement, its ``scope.redefine`` in the
 same order) on those blocks only, keeping the others' block objects. The IR is the same, name
-for name; ``tests/eha/test_ssa.py`` compares the LLVM IR numba then generates and
+for name (``tests/eha/test_ssa.py``), and so is the integrator's LLVM IR (``tests/eha/test_jit.py``);
 ``tests/eha/test_pinned.py`` holds the kernels' results to the last bit. ``EHA_STOCK_SSA=1``
 switches it off (``benchmarks/bench_compile.py`` times both ways).
 """

@@ -10,10 +10,6 @@ from __future__ import annotations
 import copy
 import io
 import math
-import os
-import subprocess
-import sys
-from pathlib import Path
 import numba
 import pytest
 from numba.core import ir, ssa
@@ -149,25 +145,3 @@ def test_installed_by_default_and_switched_off_by_the_environment(monkeypatch):
         assert _ssa.install() is True
     assert ssa._run_ssa is _ssa._run_ssa
 
-
-_INTEGRATOR_IR = """
-import hashlib, sys
-from llvm_text import without_names
-from eha.simulator import compile_kernels
-from eha.integrator import integrate_auto
-compile_kernels(method="auto")
-(llvm,) = integrate_auto.inspect_llvm().values()
-print(hashlib.sha256(without_names(llvm).encode()).hexdigest())
-"""
-
-
-@pytest.mark.slow
-def test_the_integrators_kernel_compiles_to_the_same_llvm_ir(tmp_path):
-    """integrate_auto compiled from an empty cache through numba's SSA and ours (about 30 s each)."""
-    digests = []
-    for stock in ("1", "0"):
-        env = dict(os.environ, EHA_STOCK_SSA=stock, NUMBA_CACHE_DIR=str(tmp_path / stock),
-                   PYTHONPATH=os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]))
-        digests.append(subprocess.run([sys.executable, "-c", _INTEGRATOR_IR], env=env, check=True,
-                                      capture_output=True, text=True).stdout.strip())
-    assert digests[0] == digests[1]

@@ -1,7 +1,7 @@
 """Compile time of the simulator's kernels, and the first run on a fresh clone, with numba's
-own inliner, SSA reconstruction and liveness analysis against eha's (``eha/_inlining.py``,
-``eha/_ssa.py``, ``eha/_liveness.py``),
-alternating, each in a fresh process with an empty numba cache.
+own inliner, SSA reconstruction, liveness analysis and signature resolution against eha's
+(``eha/_inlining.py``, ``_ssa.py``, ``_liveness.py``, ``_typing.py``), alternating, each in a
+fresh process with an empty numba cache.
 
     python benchmarks/bench_compile.py               # the kernels a tuning job runs, 3 pairs
     python benchmarks/bench_compile.py --first-run   # the quick start's run on a fresh clone, 2 pairs
@@ -41,7 +41,8 @@ QUICK_START = ["-m", "pipeline", "run", "-m", "algo=pso,gsa,psogsa"]
 
 
 #: eha's compile-time replacements of numba's passes, by name -> the variable that switches it off
-PATCHES = {"inliner": "EHA_STOCK_INLINER", "ssa": "EHA_STOCK_SSA", "liveness": "EHA_STOCK_LIVENESS"}
+PATCHES = {"inliner": "EHA_STOCK_INLINER", "ssa": "EHA_STOCK_SSA", "liveness": "EHA_STOCK_LIVENESS",
+           "typing": "EHA_STOCK_TYPING"}
 
 
 def _environment(stock: tuple[str, ...], cache: str, code: Path = ROOT) -> dict[str, str]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numba
 
-from . import _inlining, _liveness, _ssa
+from . import _inlining, _liveness, _ssa, _typing
 
 
 def configure() -> Path:
@@ -37,6 +37,7 @@ configure()  # before any kernel is defined
 _inlining.install()
 _ssa.install()
 _liveness.install()
+_typing.install()
 
 # error_model="numpy": a division by zero gives inf or nan, which the integrator scores as a
 # diverged run, instead of raising inside a batch; it also drops a zero check per division

@@ -416,6 +416,12 @@ _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_f
             ("plant", "valve_flow"): "paper"}
 
 
+def neutral_values() -> dict[str, Any]:
+    """The dotted keys a job config leaves out at a value, with that value (what a config
+    without the key ran with)."""
+    return {"objective": "nominal", **{f"{section}.{key}": value for (section, key), value in _NEUTRAL.items()}}
+
+
 #: Top-level keys that do not change a job's result: never part of :func:`job_config`.
 _BOOKKEEPING = ("force", "gains", "name", "experiment", "budget", "validation", "runner")
 

@@ -28,7 +28,7 @@ from omegaconf import DictConfig, OmegaConf, ValueNode, open_dict, read_write
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException, ValidationError
 
 from . import limits
-from .config import hash_job_config, job_config, register_schemas, validate
+from .config import hash_job_config, job_config, neutral_values, register_schemas, validate
 from .io import atomic_write_text
 from .results import is_up_to_date, load_result
 
@@ -335,9 +335,19 @@ def _flat(node: Any, prefix: str = "") -> dict[str, Any]:
 def config_difference(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """``key: old -> new`` for every leaf where two job configs differ, sorted by key."""
     a, b = _flat(old), _flat(new)
-    missing = "(unset)"
-    return [f"{k}: {a.get(k, missing)!r} there, {b.get(k, missing)!r} here"
-            for k in sorted(set(a) | set(b)) if a.get(k, missing) != b.get(k, missing)]
+    # a job config leaves these keys out at the value the results were published with
+    neutral, unset = neutral_values(), object()
+
+    def value(config: dict[str, Any], key: str) -> Any:
+        return config.get(key, neutral.get(key, unset))
+
+    def shown(config: dict[str, Any], key: str) -> str:
+        if key in config:
+            return repr(config[key])
+        return f"{neutral[key]!r} (default)" if key in neutral else "(unset)"
+
+    return [f"{k}: {shown(a, k)} there, {shown(b, k)} here"
+            for k in sorted(set(a) | set(b)) if value(a, k) != value(b, k)]
 
 
 def inspect(p: Plan) -> Plan:

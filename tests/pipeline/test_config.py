@@ -203,3 +203,16 @@ def test_baseline_algos_compose_validate_and_hash_apart():
         sweep.plan("run", ["-m", "algo=de,cmaes", "particles=4"])
     with pytest.raises(sweep.PlanError, match=r"algo.options.sigma0 is not a config key.*mutation_min"):
         sweep.plan("run", ["algo=de", "algo.options.sigma0=0.1"])
+
+
+def test_a_conflict_names_a_left_out_default_by_its_value():
+    from pipeline.sweep import config_difference
+
+    default = {"solver": {"rtol": 1e-5}, "seed": 0}  # solver.method left out: auto
+    rodas = {"solver": {"rtol": 1e-5, "method": "rodas"}, "seed": 0, "objective": "cvar"}
+    assert config_difference(default, rodas) == [
+        "objective: 'nominal' (default) there, 'cvar' here",
+        "solver.method: 'auto' (default) there, 'rodas' here"]
+    assert config_difference({"seed": 0}, {"seed": 1, "extra": 2}) == [
+        "extra: (unset) there, 2 here", "seed: 0 there, 1 here"]
+    assert config_difference({"duration": 1}, {"duration": 1.0}) == []

@@ -77,11 +77,19 @@ def _run_ssa(blocks: dict[int, ir.Block]) -> dict[int, ir.Block]:
 _run_ssa.__wrapped__ = _stock_run_ssa  # type: ignore[attr-defined]
 
 
+#: The parts of numba's SSA module :func:`_run_ssa` runs (numba 0.68's)
+_NUMBAS_OWN = ("_iterated_domfronts", "_find_defs_violators", "_CacheListVars", "_get_scope",
+               "_run_block_rewrite", "_FreshVarHandler", "_FixSSAVars", "_compute_phi_locations")
+
+
 def install() -> bool:
     """Use :func:`_run_ssa` for every SSA reconstruction in this process; returns whether it
-    is installed: not with ``EHA_STOCK_SSA=1``."""
+    is installed: not with ``EHA_STOCK_SSA=1``, nor with a numba whose SSA module lacks a part
+    it runs."""
     uninstall()
     if os.environ.get("EHA_STOCK_SSA", "") not in ("", "0"):
+        return False
+    if not all(hasattr(ssa, name) for name in _NUMBAS_OWN):  # another numba's SSA: its own path
         return False
     ssa._run_ssa = _run_ssa
     return True

@@ -30,7 +30,7 @@ from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording,
 from .results import (ARTEFACT_FORMAT, ARTEFACTS, UnreadableArtefact, artefact_format, file_record,
                       is_up_to_date, load_result, migrate_artefacts, write_trajectory)
 from .stopwatch import Stopwatch
-from .validation import bound_limited, spec, validate_gains
+from .validation import STORE as VALIDATIONS, bound_limited, spec, validate_gains
 
 log = logging.getLogger(__name__)
 
@@ -77,10 +77,11 @@ def _objective_record(cfg: DictConfig) -> dict[str, Any]:
 
 
 def _add_validation(result: dict[str, Any], cfg: DictConfig, scenario: eha.Scenario,
-                    controller: eha.SlidingModeController) -> dict[str, Any]:
-    """``result`` with its best gains' bound-limited list, validation and stress scores."""
+                    controller: eha.SlidingModeController, job_dir: Path) -> dict[str, Any]:
+    """``result`` with its best gains' bound-limited list, validation and stress scores (read
+    from the sweep's store of validations where another job scored the same gains)."""
     gains = np.array([result["best_gains"][g] for g in controller.gain_names])
-    validation, stress = validate_gains(cfg, scenario, controller, gains)
+    validation, stress = validate_gains(cfg, scenario, controller, gains, job_dir.parent / VALIDATIONS)
     out = result | {"bound_limited": bound_limited(result["best_gains"], result["bounds"]),
                     "validation": validation}
     if stress:
@@ -110,7 +111,7 @@ def _reuse(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Scenario,
     if not _validation_is_current(result, cfg):
         # scored afresh (a result from before validation existed, or another validation
         # config); the tuning itself is kept
-        result = _add_validation(result, cfg, scenario, controller)
+        result = _add_validation(result, cfg, scenario, controller, job_dir)
         if "objective" not in result:  # written before objectives existed: nominal
             result |= {"objective": _objective_record(cfg), "nominal_sse": result["best_sse"]}
         changed = True
@@ -371,7 +372,7 @@ def _compute(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Scenario
     try:
         result |= _tune(cfg, scenario, controller, job_dir, progress, clock, result)
         with clock.section("validation"):
-            result = _add_validation(result, cfg, scenario, controller)
+            result = _add_validation(result, cfg, scenario, controller, job_dir)
         with clock.section("checksums"):
             result["files"] = {name: file_record(job_dir / name) for name in ARTEFACTS}
         wall_time = time.perf_counter() - started

@@ -318,7 +318,8 @@ def _prepare_worker() -> int:
 
 
 def clean_stale(plan: Plan, *, up_to_date_only: bool, wait: float = 0.0) -> None:
-    """Remove the stale temporary files of a killed write from the folders of the plan's jobs.
+    """Remove the stale temporary files of a killed write from the folders of the plan's jobs
+    and from their sweep's store of validations.
 
     Before a launch, only the up-to-date jobs' folders need it (``up_to_date_only``): they are
     not launched, and a launched job removes its own. After a launch that was stopped (a full
@@ -328,7 +329,12 @@ def clean_stale(plan: Plan, *, up_to_date_only: bool, wait: float = 0.0) -> None
     """
     from .job import clean_stale_temps
     from .locks import FolderBusy, FolderLock
+    from .validation import STORE
 
+    # the store of validations only caches: a write it loses to this is done again
+    for store in sorted({job.job_dir.parent / STORE for job in plan.jobs}):
+        if store.is_dir():
+            clean_stale_temps(store)
     deadline = time.monotonic() + wait
     for job in plan.jobs:
         if (job.up_to_date or not up_to_date_only) and any(job.job_dir.glob(".*.tmp")):

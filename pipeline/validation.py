@@ -8,8 +8,12 @@ plants under another sample time, load knowledge or load profile.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import logging
 import math
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,6 +22,14 @@ from omegaconf import DictConfig, OmegaConf
 import eha
 
 from .config import build_ensemble, stressed
+from .io import atomic_write_json
+
+log = logging.getLogger(__name__)
+
+#: The folder, beside a sweep's job folders, of the validations its jobs computed, by key
+#: (:func:`validate_gains`): jobs whose best gains are the same (GSA's best is often the one of
+#: its first iterations, for every iteration count) score them once.
+STORE = ".validations"
 
 #: A gain within this fraction of its box's width from a bound is bound-limited.
 BOUND_MARGIN = 1e-3
@@ -71,9 +83,18 @@ def spec(cfg: DictConfig) -> dict[str, Any]:
 
 
 def validate_gains(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController,
-                   gains: np.ndarray) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The ``validation`` object of result.json and the ``stress`` list (empty if none)."""
+                   gains: np.ndarray, store: Path | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """The ``validation`` object of result.json and the ``stress`` list (empty if none).
+
+    With a ``store`` folder (a sweep's :data:`STORE`), a validation of the same gains,
+    scenario, controller, plants and stress conditions that another job stored there is read
+    instead of computed, and one computed is stored: the same numbers either way.
+    """
     members = build_ensemble(cfg.validation, "validation").draw(scenario.plant, scenario.disturbance)
+    key = _key(cfg, scenario, controller, gains, members)
+    if store is not None and (stored := _read(store / f"{key}.json")) is not None:
+        log.info("validation read from the sweep's store: %s", store / f"{key}.json")
+        return stored
     validation = score(scenario, controller, gains, members) | {"spec": spec(cfg), "digest": members.digest()}
     stress = []
     for i, condition in enumerate(cfg.validation.stress):
@@ -81,4 +102,30 @@ def validate_gains(cfg: DictConfig, scenario: eha.Scenario, controller: eha.Slid
         conditions = {k: v for k, v in OmegaConf.to_container(condition, resolve=True).items()
                       if k != "label" and v is not None}
         stress.append({"label": str(condition.label), "conditions": conditions} | score(sc, ctrl, gains, members))
+    if store is not None:
+        try:
+            store.mkdir(exist_ok=True)
+            atomic_write_json(store / f"{key}.json", {"key": key, "validation": validation, "stress": stress})
+        except OSError:  # a store that cannot be written only costs the next job the simulations
+            pass
     return validation, stress
+
+
+def _key(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController, gains: np.ndarray,
+         members: eha.Ensemble) -> str:
+    """SHA-256 of everything a validation's numbers depend on: the package version, the
+    scenario and the controller (their dataclasses' reprs hold every field, floats exactly),
+    the gains (exactly), the plants (their digest) and the validation config."""
+    payload = {"version": eha.__version__, "scenario": repr(scenario), "controller": repr(controller),
+               "gains": [float(g).hex() for g in gains], "plants": members.digest(),
+               "validation": OmegaConf.to_container(cfg.validation, resolve=True)}
+    return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
+
+
+def _read(path: Path) -> tuple[dict[str, Any], list[dict[str, Any]]] | None:
+    """A stored validation and stress list, or None (none stored, or unreadable: computed again)."""
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+        return stored["validation"], stored["stress"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None

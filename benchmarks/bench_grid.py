@@ -1,7 +1,7 @@
 """Wall time of the paper's grid (experiment=grid, one seed) on this machine's cores.
 
 Runs ``python -m pipeline run experiment=grid seed=0`` into a fresh sweep folder (``name=bench_grid``
-by default, forced recomputation) and reports the elapsed time against the 100 s target, the
+by default, deleted first, so that every job and validation is computed) and reports the elapsed time against the 100 s target, the
 number of simulations, and, as the baseline measured in the same run, the sum of the jobs'
 own wall times: what one worker would have needed, so the ratio is the parallel speed-up.
 
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -31,8 +32,8 @@ def main() -> int:
     parser.add_argument("--workers", type=int, default=2, help="the launcher's n_jobs (default 2)")
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
-    cmd = [sys.executable, "-m", "pipeline", "run", "experiment=grid", "seed=0", f"name={args.name}", "force=true",
-           *args.overrides]
+    cmd = [sys.executable, "-m", "pipeline", "run", "experiment=grid", "seed=0", f"name={args.name}", *args.overrides]
+    shutil.rmtree(Path("outputs", args.name), ignore_errors=True)
     started = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     elapsed = time.perf_counter() - started

@@ -81,7 +81,9 @@ def _add_validation(result: dict[str, Any], cfg: DictConfig, scenario: eha.Scena
     """``result`` with its best gains' bound-limited list, validation and stress scores (read
     from the sweep's store of validations where another job scored the same gains)."""
     gains = np.array([result["best_gains"][g] for g in controller.gain_names])
-    validation, stress = validate_gains(cfg, scenario, controller, gains, job_dir.parent / VALIDATIONS)
+    # force=true recomputes everything, the validations too
+    validation, stress = validate_gains(cfg, scenario, controller, gains, job_dir.parent / VALIDATIONS,
+                                        reuse=not cfg.force)
     out = result | {"bound_limited": bound_limited(result["best_gains"], result["bounds"]),
                     "validation": validation}
     if stress:

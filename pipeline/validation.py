@@ -83,16 +83,18 @@ def spec(cfg: DictConfig) -> dict[str, Any]:
 
 
 def validate_gains(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController,
-                   gains: np.ndarray, store: Path | None = None) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+                   gains: np.ndarray, store: Path | None = None,
+                   reuse: bool = True) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """The ``validation`` object of result.json and the ``stress`` list (empty if none).
 
     With a ``store`` folder (a sweep's :data:`STORE`), a validation of the same gains,
     scenario, controller, plants and stress conditions that another job stored there is read
-    instead of computed, and one computed is stored: the same numbers either way.
+    instead of computed (unless not ``reuse``: ``force=true``), and one computed is stored:
+    the same numbers either way.
     """
     members = build_ensemble(cfg.validation, "validation").draw(scenario.plant, scenario.disturbance)
     key = _key(cfg, scenario, controller, gains, members)
-    if store is not None and (stored := _read(store / f"{key}.json")) is not None:
+    if store is not None and reuse and (stored := _read(store / f"{key}.json")) is not None:
         log.info("validation read from the sweep's store: %s", store / f"{key}.json")
         return stored
     validation = score(scenario, controller, gains, members) | {"spec": spec(cfg), "digest": members.digest()}

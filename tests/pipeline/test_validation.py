@@ -117,3 +117,12 @@ def test_a_killed_write_to_the_store_is_cleaned_before_a_launch(tmp_path, monkey
     (store / ".kept.json.x1y2.tmp").write_text('{"valid')  # what a kill mid-write leaves
     clean_stale(planned, up_to_date_only=True)
     assert sorted(p.name for p in store.iterdir()) == ["kept.json"]
+
+
+def test_force_recomputes_the_validations_too(tmp_path, monkeypatch):
+    cfg, scenario, controller = _setup()
+    store = tmp_path / validation.STORE
+    computed = validation.validate_gains(cfg, scenario, controller, GAINS, store)
+    scores = _CountScores(monkeypatch)
+    assert validation.validate_gains(cfg, scenario, controller, GAINS, store, reuse=False) == computed
+    assert scores.calls == 1

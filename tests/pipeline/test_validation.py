@@ -94,8 +94,10 @@ def test_a_store_that_cannot_be_written_only_costs_the_simulations(tmp_path):
 
 def test_jobs_of_a_sweep_with_the_same_best_gains_score_them_once(tmp_path):
     """GSA's best of its first population is kept by both budgets at this seed: two jobs, the
-    same best gains, one stored validation that one job computed and the other read."""
-    proc = run_cli(["run", "-m", "algo=gsa", "particles=3", "iterations=1,3", "seed=2", *SMALL, "name=v"], tmp_path)
+    same best gains, one stored validation that one job computed and the other read (one
+    worker: two jobs that run at once both compute it, as nothing waits for a validation)."""
+    proc = run_cli(["run", "-m", "algo=gsa", "particles=3", "iterations=1,3", "seed=2", *SMALL, "name=v",
+                    "hydra.launcher.n_jobs=1"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     root = tmp_path / "outputs/v"
     results = [json.loads(p.read_text()) for p in sorted(root.glob("*/result.json"))]

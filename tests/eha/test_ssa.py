@@ -123,7 +123,9 @@ def test_same_ir_and_code_on_what_a_compile_hands_it():
     finally:
         _ssa.install()
     (stock_llvm,) = kernel.inspect_llvm().values()
-    assert len(seen) >= 3  # the callees' and the kernel's
+    # the kernel's, its helpers inlined (and numba's overloads of min and max, compiled for it
+    # unless an earlier test of the process compiled them)
+    assert seen
     for blocks in seen:
         stock, ours = _both(blocks)
         assert ours[:2] == stock[:2]

@@ -10,7 +10,6 @@ and in between at most every 10 s (less often as a long sweep goes on), so that 
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -21,7 +20,7 @@ from typing import TextIO
 
 from . import limits
 from .results import load_result
-from .sweep import PLAN_ENV, Plan
+from .sweep import Plan
 
 PLAIN_INTERVAL = 10.0  # s: the most often a plain progress line is printed between 10 % steps
 PLAIN_INTERVAL_SHARE = 0.05  # ... and then at most every 5 % of the elapsed time (long sweeps)
@@ -90,21 +89,6 @@ def format_progress(done: int, failed: int, total: int, elapsed: float, computed
     if done < total:
         line += f", ETA {format_duration((total - done) * elapsed / computed)}" if computed > 0 else ", ETA unknown"
     return line
-
-
-def progress_line() -> str | None:
-    """'k/N jobs done, elapsed s' for the sweep this process belongs to, if any."""
-    plan_path = os.environ.get(PLAN_ENV)
-    if not plan_path:
-        return None
-    try:
-        payload = json.loads(Path(plan_path).read_text())
-        jobs = [(Path(j["dir"]), j["config_hash"], bool(j["up_to_date"])) for j in payload["jobs"]]
-        started = float(payload["started"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    done, failed = count_done(jobs, started)
-    return format_progress(done, failed, len(jobs), time.time() - started)
 
 
 def _is_terminal(stream: TextIO) -> bool:

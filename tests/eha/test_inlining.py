@@ -9,44 +9,14 @@ untyped pipeline ran on a callee.
 
 from __future__ import annotations
 
-import math
-
 import numba
 import pytest
 from numba.core import bytecode, inline_closurecall, ir
 
 from eha import _inlining
+import inlined_kernel
+from inlined_kernel import ARGUMENTS, make_kernel
 from llvm_text import without_names as _without_names
-
-
-def _make_kernel():
-    """A callee with a loop and branches (many blocks, many variables), inlined at three sites."""
-
-    @numba.njit(inline="always")
-    def limited(x, lo, hi):
-        return min(hi, max(lo, x))
-
-    @numba.njit(inline="always")
-    def step(x, k):
-        acc = 0.0
-        for j in range(k):
-            if x > 1.0:
-                acc += math.sqrt(x) * j
-            elif x < -1.0:
-                acc -= limited(x * j, -5.0, 5.0)
-            else:
-                acc += x * x - j
-            x = 0.5 * x + 0.1 * acc
-        return acc, x
-
-    @numba.njit
-    def kernel(x0, k):
-        a, x = step(x0, k)
-        b, x = step(x, k + 1)
-        c, x = step(-x, k + 2)
-        return a + b + c + x
-
-    return kernel
 
 
 class _Count:
@@ -78,11 +48,11 @@ def _compile(applies):
             _inlining.uninstall()
         else:
             assert _inlining.install(applies)
-        kernel = _make_kernel()
+        kernel = make_kernel()
         # a callee's bytecode is read once per derivation of its untyped IR
         with (_Count(ir.Var, "__deepcopy__") as copies,
               _Count(bytecode.FunctionIdentity, "from_function", lambda f: f.__name__ in ("step", "limited")) as read):
-            results = [kernel(x0, k) for x0, k in [(3.0, 4), (-2.0, 6), (0.3, 5)]]
+            results = [kernel(x0, k) for x0, k in ARGUMENTS]
         (llvm,) = kernel.inspect_llvm().values()
     finally:
         _inlining.install()  # eha's default again
@@ -90,7 +60,7 @@ def _compile(applies):
 
 
 def _test_local(func) -> bool:
-    return func.__module__ == __name__
+    return func.__module__ == inlined_kernel.__name__
 
 
 def test_same_code_and_results_with_far_fewer_copies_and_derivations():

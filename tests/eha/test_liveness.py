@@ -6,14 +6,12 @@ and every call a compile of a kernel with inlined helpers makes.
 
 from __future__ import annotations
 
-import math
-
-import numba
 import pytest
 from numba.core import analysis, ir_utils
 from numba.core.compiler import run_frontend
 
 from eha import _liveness, _ssa, closed_loop, integrator, reference
+from inlined_kernel import ARGUMENTS, make_kernel
 
 
 def _both(blocks):
@@ -38,25 +36,7 @@ def test_same_live_sets_on_the_kernels_own_code(function, in_ssa):
 
 
 def test_same_live_sets_for_every_call_of_a_compile():
-    @numba.njit(inline="always")
-    def step(x, k):
-        acc = 0.0
-        for j in range(k):
-            if x > 1.0:
-                acc += math.sqrt(x) * j
-            else:
-                acc += x * x - j
-            x = 0.5 * x + 0.1 * acc
-        return acc, x
-
-    @numba.njit
-    def kernel(x0, k):
-        total = 0.0
-        for i in range(3):
-            a, x0 = step(x0, k + i)
-            total += a if i != 1 else -a
-        return total + x0
-
+    kernel = make_kernel()
     calls = []
 
     def comparing(cfg, blocks, usemap, defmap):
@@ -66,7 +46,7 @@ def test_same_live_sets_for_every_call_of_a_compile():
 
     analysis.compute_live_map = ir_utils.compute_live_map = comparing
     try:
-        assert kernel(3.0, 4) == kernel.py_func(3.0, 4)
+        assert [kernel(x0, k) for x0, k in ARGUMENTS] == [kernel.py_func(x0, k) for x0, k in ARGUMENTS]
     finally:
         _liveness.install()
     assert len(calls) > 5 and all(calls), calls

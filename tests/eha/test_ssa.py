@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import copy
 import io
-import math
-import numba
+
 import pytest
 from numba.core import ir, ssa
 from numba.core.compiler import run_frontend
 
 from eha import _ssa, closed_loop, integrator, reference
+from inlined_kernel import ARGUMENTS, make_kernel
 from llvm_text import without_names as _without_names
 
 
@@ -77,38 +77,6 @@ def test_the_integrators_fix_rewrites_a_fraction_of_the_blocks():
     assert ours_rewrites * 5 < stock_rewrites, (ours_rewrites, stock_rewrites)
 
 
-def _inlining_kernel():
-    """Helpers inlined at several sites into loops and branches: the IR the SSA pass sees has
-    the inlined copies' renamed variables, as the integrator's does."""
-
-    @numba.njit(inline="always")
-    def limited(x, lo, hi):
-        return min(hi, max(lo, x))
-
-    @numba.njit(inline="always")
-    def step(x, k):
-        acc = 0.0
-        for j in range(k):
-            if x > 1.0:
-                acc += math.sqrt(x) * j
-            elif x < -1.0:
-                acc -= limited(x * j, -5.0, 5.0)
-            else:
-                acc += x * x - j
-            x = 0.5 * x + 0.1 * acc
-        return acc, x
-
-    @numba.njit
-    def kernel(x0, k):
-        total = 0.0
-        for i in range(3):
-            a, x0 = step(x0, k + i)
-            total += a if i != 1 else -a
-        return total + x0
-
-    return kernel
-
-
 def test_same_ir_and_code_on_what_a_compile_hands_it():
     seen = []
 
@@ -116,10 +84,10 @@ def test_same_ir_and_code_on_what_a_compile_hands_it():
         seen.append(copy.deepcopy(blocks))
         return _ssa._stock_run_ssa(blocks)
 
-    kernel = _inlining_kernel()
+    kernel = make_kernel()
     ssa._run_ssa = capturing
     try:
-        stock_results = [kernel(x0, k) for x0, k in [(3.0, 4), (-2.0, 6), (0.3, 5)]]
+        stock_results = [kernel(x0, k) for x0, k in ARGUMENTS]
     finally:
         _ssa.install()
     (stock_llvm,) = kernel.inspect_llvm().values()
@@ -130,8 +98,8 @@ def test_same_ir_and_code_on_what_a_compile_hands_it():
         stock, ours = _both(blocks)
         assert ours[:2] == stock[:2]
 
-    kernel = _inlining_kernel()  # a fresh dispatcher, compiled through ours
-    assert [kernel(x0, k) for x0, k in [(3.0, 4), (-2.0, 6), (0.3, 5)]] == stock_results
+    kernel = make_kernel()  # a fresh dispatcher, compiled through ours
+    assert [kernel(x0, k) for x0, k in ARGUMENTS] == stock_results
     (ours_llvm,) = kernel.inspect_llvm().values()
     assert _without_names(ours_llvm) == _without_names(stock_llvm)
 

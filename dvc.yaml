@@ -26,6 +26,7 @@ stages:
       - pipeline/sweep.py
       - pipeline/job.py
       - pipeline/launch.py
+      - pipeline/worker_job.py
       - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
@@ -57,6 +58,7 @@ stages:
       - pipeline/sweep.py
       - pipeline/job.py
       - pipeline/launch.py
+      - pipeline/worker_job.py
       - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
@@ -90,6 +92,7 @@ stages:
       - pipeline/sweep.py
       - pipeline/job.py
       - pipeline/launch.py
+      - pipeline/worker_job.py
       - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
@@ -122,6 +125,7 @@ stages:
       - pipeline/sweep.py
       - pipeline/job.py
       - pipeline/launch.py
+      - pipeline/worker_job.py
       - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
@@ -154,6 +158,7 @@ stages:
       - pipeline/sweep.py
       - pipeline/job.py
       - pipeline/launch.py
+      - pipeline/worker_job.py
       - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py
@@ -185,6 +190,7 @@ stages:
       - pipeline/sweep.py
       - pipeline/job.py
       - pipeline/launch.py
+      - pipeline/worker_job.py
       - pipeline/stopwatch.py
       - pipeline/isolation.py
       - pipeline/limits.py

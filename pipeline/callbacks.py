@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from hydra.core.hydra_config import HydraConfig
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 from omegaconf._utils import OmegaConfDumper, get_omega_conf_dumper
@@ -27,9 +26,9 @@ else:
     _DUMPER = get_omega_conf_dumper()
 
 
-def _save_config(cfg: Any, filename: str, output_dir: Path) -> None:
-    """``hydra.core.utils._save_config``: ``OmegaConf.to_yaml(cfg)`` into ``output_dir/filename``."""
-    container = OmegaConf.to_container(cfg, resolve=False, enum_to_str=True)
+def _save_config(container: Any, filename: str, output_dir: Path) -> None:
+    """``hydra.core.utils._save_config``: the YAML ``OmegaConf.to_yaml`` gives of the config
+    that ``container`` is the unresolved container of, into ``output_dir/filename``."""
     text = yaml.dump(container, default_flow_style=False, allow_unicode=True, sort_keys=False, Dumper=_DUMPER)
     output_dir.mkdir(parents=True, exist_ok=True)
     (output_dir / filename).write_text(text, encoding="utf-8")
@@ -52,11 +51,13 @@ class RecordJobConfig(Callback):
         evaluating = config.get("gains") is not None
         if not evaluating and not config.get("force") and is_up_to_date(out, config_hash(config)):
             return
-        # The files of Hydra's run_job, from configs that are only read: a masked copy of the
-        # job's keys instead of a deep copy of all of it less hydra, and the Hydra config itself
-        # instead of a deep copy (about 20 ms a job less, for the same YAML)
-        task_cfg = OmegaConf.masked_copy(config, [key for key in config.keys() if key != "hydra"])
+        # The files of Hydra's run_job (its deep copy of the job's keys, the Hydra config, the
+        # task's overrides), from one container of the config: the same YAML, without copying
+        # the config (about 30 ms a job less). The Hydra config is the config's hydra node, with
+        # the job's output folder that HydraConfig has too.
+        job = OmegaConf.to_container(config, resolve=False, enum_to_str=True)
+        hydra = job.pop("hydra")
         hydra_output = out / OUTPUT_SUBDIR
-        _save_config(task_cfg, "config.yaml", hydra_output)
-        _save_config(HydraConfig.instance().cfg, "hydra.yaml", hydra_output)
-        _save_config(config.hydra.overrides.task, "overrides.yaml", hydra_output)
+        _save_config(job, "config.yaml", hydra_output)
+        _save_config({"hydra": hydra}, "hydra.yaml", hydra_output)
+        _save_config(hydra["overrides"]["task"], "overrides.yaml", hydra_output)

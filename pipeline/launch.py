@@ -16,13 +16,15 @@ config again only to find its result there. :func:`planned_sweep` skips both for
 a launch: the batch holds the plan's pending jobs only, and is not composed again in this
 process. A batch entry the plan does not know is launched as before (the job itself checks
 whether it is up to date). Within the same block each joblib worker composes a set of group
-choices once (:class:`SweepConfigLoader`) instead of composing every job whole.
+choices once (:class:`SweepConfigLoader`) instead of composing every job whole, and runs each
+job with :func:`pipeline.worker_job.execute_job` (the config copied once, not five times).
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import importlib
 import os
 import sys
 import time
@@ -42,6 +44,7 @@ from hydra.core.singleton import Singleton
 from hydra.types import HydraContext, RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from . import worker_job
 from .sweep import Plan, split_overrides
 
 _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
@@ -372,7 +375,8 @@ def planned_sweep(plan: Plan) -> Iterator[None]:
 @contextlib.contextmanager
 def _sweep_config_loader() -> Iterator[None]:
     """Within the block, the workers of Hydra's joblib launcher compose their jobs' configs
-    with a :class:`SweepConfigLoader` (the launcher hands its context's loader to each job)."""
+    with a :class:`SweepConfigLoader` (the launcher hands its context's loader to each job),
+    and run each job with :func:`pipeline.worker_job.execute_job`."""
     launcher = Plugins.instance().class_name_to_class.get(JOBLIB_LAUNCHER)
     if launcher is None:  # the plugin is not installed
         yield
@@ -385,8 +389,12 @@ def _sweep_config_loader() -> Iterator[None]:
                                callbacks=hydra_context.callbacks)
         setup(self, hydra_context=context, task_function=task_function, config=config)
 
+    core = importlib.import_module(launcher.__module__.rpartition(".")[0] + "._core")
+    hydras_execute_job = core.execute_job
     launcher.setup = setup_with_sweep_loader
+    core.execute_job = worker_job.execute_job  # pickled by name: the workers run ours too
     try:
         yield
     finally:
         launcher.setup = setup
+        core.execute_job = hydras_execute_job

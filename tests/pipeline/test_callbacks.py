@@ -17,5 +17,5 @@ def test_the_record_is_omegaconfs_yaml_to_the_byte(tmp_path):
         "long": "x " * 60, "lines": "first\nsecond\n", "colon": "key: value", "hash": "a # b", "star": "*anchor",
         "override": "algo=pso", "sweep": "range(25,4,-5)", "path": "outputs/${name}/${hydra.job.override_dirname}",
     })
-    _save_config(cfg, "config.yaml", tmp_path / ".hydra")
+    _save_config(OmegaConf.to_container(cfg, resolve=False, enum_to_str=True), "config.yaml", tmp_path / ".hydra")
     assert (tmp_path / ".hydra" / "config.yaml").read_text(encoding="utf-8") == OmegaConf.to_yaml(cfg)

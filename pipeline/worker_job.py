@@ -1,0 +1,100 @@
+"""A job in a worker of Hydra's joblib launcher, with the config copied once instead of five times.
+
+Hydra's ``execute_job`` and ``run_job`` build a job's view of its config in three calls of
+``HydraConfig.set_config`` (each a masked copy of the whole config, about 15 ms) and two deep
+copies (the job's config less its hydra node, and the Hydra config for the job's return, 27
+ms), about a third of a worker's time between two of the grid's jobs. :func:`execute_job`
+takes the same steps with one ``set_config`` (the job's output folder is written into the
+config and into the Hydra config it made, instead of making it again) and one masked copy of
+the job's keys: the same config, Hydra config, working directory, logging, callbacks, and the
+same :class:`~hydra.core.utils.JobReturn`. A job whose Hydra config asks for more than the
+pipeline's configs use (Hydra writing ``.hydra/`` itself, a working directory change) runs
+Hydra's own ``run_job``. Used within :func:`pipeline.launch.planned_sweep` only.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from hydra.core.hydra_config import HydraConfig
+from hydra.core.singleton import Singleton
+from hydra.core.utils import (JobReturn, JobRuntime, JobStatus, _flush_loggers, configure_log, env_override,
+                              run_job, setup_globals)
+from hydra.types import HydraContext, TaskFunction
+from omegaconf import DictConfig, OmegaConf, open_dict, read_write
+
+JOB_DIR_KEY, JOB_SUBDIR_KEY = "hydra.sweep.dir", "hydra.sweep.subdir"
+
+
+def execute_job(idx: int, overrides: Sequence[str], hydra_context: HydraContext, config: DictConfig,
+                task_function: TaskFunction, singleton_state: dict[Any, Any]) -> JobReturn:
+    """``hydra_plugins.hydra_joblib_launcher._core.execute_job``, the same arguments and return."""
+    setup_globals()
+    Singleton.set_state(singleton_state)
+    sweep_config = hydra_context.config_loader.load_sweep_config(config, list(overrides))
+    with open_dict(sweep_config):
+        sweep_config.hydra.job.id = f"{sweep_config.hydra.job.name}_{idx}"
+        sweep_config.hydra.job.num = idx
+    if not _lean_path_applies(sweep_config):
+        HydraConfig.instance().set_config(sweep_config)
+        return run_job(hydra_context=hydra_context, config=sweep_config, task_function=task_function,
+                       job_dir_key=JOB_DIR_KEY, job_subdir_key=JOB_SUBDIR_KEY)
+    return _run_job(hydra_context, sweep_config, task_function)
+
+
+def _lean_path_applies(config: DictConfig) -> bool:
+    """Whether :func:`_run_job` does all that Hydra's ``run_job`` would for this config."""
+    job = config.hydra.job
+    return config.hydra.output_subdir is None and job.chdir is not None and not job.chdir
+
+
+def _run_job(hydra_context: HydraContext, config: DictConfig, task_function: TaskFunction) -> JobReturn:
+    # hydra.core.utils.run_job (Hydra 1.3), for a job that keeps its working directory and
+    # whose .hydra/ Hydra does not write
+    callbacks = hydra_context.callbacks
+    hydra_config = HydraConfig.instance()
+    # the job's Hydra config stays in place after the job, as the one execute_job sets does
+    # after Hydra's run_job
+    hydra_config.set_config(config)  # the folder's keys may interpolate through it
+    output_dir = os.path.join(str(OmegaConf.select(config, JOB_DIR_KEY)), str(OmegaConf.select(config, JOB_SUBDIR_KEY)))
+    # into the config and into the Hydra config its masked copy made: what Hydra's second
+    # set_config would give, without copying the whole config again
+    for runtime in (config.hydra.runtime, hydra_config.cfg.hydra.runtime):
+        with read_write(runtime), open_dict(runtime):
+            runtime.output_dir = os.path.abspath(output_dir)
+    ret = JobReturn()
+    task_cfg = _without_hydra(config)
+    ret.cfg = task_cfg
+    # the Hydra config itself, not a copy: nothing changes it once the job has it (the
+    # next job's set_config makes a new one)
+    ret.hydra_cfg = hydra_config.cfg
+    overrides = OmegaConf.to_container(config.hydra.overrides.task)
+    assert isinstance(overrides, list)
+    ret.overrides = overrides
+    Path(output_dir).mkdir(parents=True, exist_ok=True)
+    ret.working_dir = os.getcwd()
+    configure_log(config.hydra.job_logging, config.hydra.verbose)
+    with env_override(ret.hydra_cfg.hydra.job.env_set):
+        callbacks.on_job_start(config=config, task_function=task_function)
+        try:
+            ret.return_value = task_function(task_cfg)
+            ret.status = JobStatus.COMPLETED
+        except Exception as e:  # noqa: BLE001 - Hydra's run_job keeps the job's error in its return
+            ret.return_value = e
+            ret.status = JobStatus.FAILED
+    ret.task_name = JobRuntime.instance().get("name")
+    _flush_loggers()
+    callbacks.on_job_end(config=config, job_return=ret)
+    return ret
+
+
+def _without_hydra(config: DictConfig) -> DictConfig:
+    """The job's config less its hydra node, as Hydra's deep copy and deletion give it (its
+    keys in order, its struct and read-only flags), by a masked copy of the other keys."""
+    task_cfg = OmegaConf.masked_copy(config, [key for key in config.keys() if key != "hydra"])
+    OmegaConf.set_struct(task_cfg, OmegaConf.is_struct(config))
+    OmegaConf.set_readonly(task_cfg, OmegaConf.is_readonly(config))
+    return task_cfg

@@ -200,8 +200,8 @@ def _launch_planned(app, command: str, args: list[str], p: sweep.Plan) -> int:
             print(f"error: {storage_message(exc, p.root)}", file=sys.stderr)
             return 1
         if p.multirun:
+            compile_kernels(p)  # first: an early worker may do it meanwhile
             clean_stale(p, up_to_date_only=True)
-            compile_kernels(p)
             if p.skipped < len(p.jobs):
                 launch_takes_workers()
         status = _launch_rounds(app, command, args, p)

@@ -25,6 +25,17 @@ def _current_umask() -> int:
 _UMASK = _current_umask()
 
 
+def clean_stale_temps(job_dir: Path) -> list[Path]:
+    """Remove the ``.<name>.*.tmp`` files that :func:`atomic_path` leaves behind
+    when a job is killed mid-write; returns what was removed."""
+    removed = []
+    for path in sorted(job_dir.glob(".*.tmp")):
+        if path.is_file():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.

@@ -23,7 +23,7 @@ from eha.optim import minimize
 
 from .config import algo_options, build_controller, build_ensemble, build_scenario, config_hash, job_config
 from . import isolation, limits
-from .io import StorageError, atomic_path, atomic_write_json, is_storage_error, storage_message
+from .io import StorageError, atomic_path, atomic_write_json, clean_stale_temps, is_storage_error, storage_message
 from .locks import FolderLock
 from .objective import aggregate
 from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording, compile_thinning
@@ -37,17 +37,6 @@ log = logging.getLogger(__name__)
 
 class AllDiverged(RuntimeError):
     """Every evaluated gain set diverged: there is no best run to report."""
-
-
-def clean_stale_temps(job_dir: Path) -> list[Path]:
-    """Remove the ``.<name>.*.tmp`` files that :func:`pipeline.io.atomic_path` leaves behind
-    when a job is killed mid-write; returns what was removed."""
-    removed = []
-    for path in sorted(job_dir.glob(".*.tmp")):
-        if path.is_file():
-            path.unlink(missing_ok=True)
-            removed.append(path)
-    return removed
 
 
 def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest: str) -> dict[str, Any]:

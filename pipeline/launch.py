@@ -2,9 +2,9 @@
 pipeline's planner already knows.
 
 :func:`start_workers` starts the joblib launcher's workers while the sweep is planned, and
-:func:`compile_kernels` compiles (or loads) the simulator's kernels in the launching process
-before any worker touches them, so that the workers load numba's cache instead of all
-compiling the same kernels at once on a fresh install. :func:`clean_stale` removes what killed
+:func:`compile_kernels` compiles (or loads) the simulator's kernels once, in one of those
+workers (or else in the launching process) before any job, so that the workers load numba's
+cache instead of all compiling the same kernels at once on a fresh install. :func:`clean_stale` removes what killed
 writes left in the jobs' folders that no job of the launch will clean up.
 
 Before a sweep starts, :func:`pipeline.sweep.plan` has composed and validated every job and
@@ -212,12 +212,44 @@ def _hydras_basic_sweeper() -> type[BasicSweeper]:
 def compile_kernels(plan: Plan) -> None:
     """Compile the kernels the plan's pending jobs run (continuous control by solver method,
     and/or sampled-data control), or load them from the cache; nothing when every job is up
-    to date. Then the workers :func:`start_workers` started load them too, while the launch
-    starts."""
+    to date.
+
+    With the workers :func:`start_workers` started, one of them does it while this process
+    goes on starting the launch (its clean-up and Hydra's app, about 1.5 s), and the launch
+    waits for it before its first job (:func:`wait_for_kernels`); without them, this process
+    does it here. Either way the kernels are compiled once, before any job, and every worker
+    loads them from numba's cache.
+    """
+    global _kernels
     kinds = sorted({_kernel_kind(job.config) for job in plan.jobs if not job.up_to_date})
+    if not kinds:
+        return
+    if _started is not None:
+        try:
+            _kernels = (_started.submit(_load_kernels, kinds), kinds, _started)
+            return
+        except Exception:  # noqa: BLE001 - loky's errors of a broken pool: compiled here instead
+            stop_workers()
     _load_kernels(kinds)
-    if kinds:
-        _on_each_early_worker(_load_kernels, kinds)
+
+
+def wait_for_kernels() -> None:
+    """Before a launch's first job: wait for the worker that :func:`compile_kernels` gave the
+    kernels to, then have every worker load them; if it failed or its pool broke, compile
+    them in this process (which raises the compile's own error, if that is what it was)."""
+    global _kernels
+    if _kernels is None:
+        return
+    compiling, kinds, pool = _kernels
+    _kernels = None
+    try:
+        compiling.result()
+    except Exception:  # noqa: BLE001 - whatever the worker met, this process meets it again or compiles
+        _load_kernels(kinds)
+        return
+    with contextlib.suppress(Exception):  # best effort: a worker's first job loads them otherwise
+        for _ in range(pool._max_workers):
+            pool.submit(_load_kernels, kinds)
 
 
 def _kernel_kind(config: dict) -> tuple[bool, str]:
@@ -248,6 +280,9 @@ def _load_kernels(kinds: Sequence[tuple[bool, str]]) -> int:
 #: futures of its workers' preparation (each gives the worker's pid).
 _started: Any = None
 _preparing: list[Any] = []
+#: The kernels a worker of that pool compiles or loads for the launch (:func:`compile_kernels`):
+#: the future of its task, the kinds of kernels, the pool.
+_kernels: tuple[Any, list[tuple[bool, str]], Any] | None = None
 
 
 def start_workers(launcher: Mapping[str, Any]) -> None:
@@ -297,7 +332,8 @@ def _on_each_early_worker(task: Callable[..., int], *args: Any) -> None:
 def stop_workers() -> None:
     """Stop, at once, the workers :func:`start_workers` started for a launch that will not run
     (a bad override, a busy folder, every job up to date); nothing once the launch ran."""
-    global _started
+    global _started, _kernels
+    _kernels = None
     if _started is not None:
         _started.shutdown(wait=False, kill_workers=True)
         _started = None
@@ -330,7 +366,7 @@ def clean_stale(plan: Plan, *, up_to_date_only: bool, wait: float = 0.0) -> None
     behind. A folder is cleaned under its job lock; one whose lock is still held after
     ``wait`` seconds in all (a killed job's child not yet gone) is left alone.
     """
-    from .job import clean_stale_temps
+    from .io import clean_stale_temps
     from .locks import FolderBusy, FolderLock
     from .validation import STORE
 
@@ -388,6 +424,7 @@ def _sweep_config_loader() -> Iterator[None]:
         context = HydraContext(config_loader=SweepConfigLoader.of(hydra_context.config_loader),
                                callbacks=hydra_context.callbacks)
         setup(self, hydra_context=context, task_function=task_function, config=config)
+        wait_for_kernels()  # Hydra's launch is next
 
     core = importlib.import_module(launcher.__module__.rpartition(".")[0] + "._core")
     hydras_execute_job = core.execute_job

@@ -11,7 +11,7 @@ import pytest
 import eha
 from pipeline import progress, sweep
 from pipeline.config import _NEUTRAL, SolverConf, config_hash, register_schemas
-from pipeline.job import clean_stale_temps
+from pipeline.io import clean_stale_temps
 from pipeline.results import is_up_to_date, load_result
 
 

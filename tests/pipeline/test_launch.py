@@ -11,7 +11,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from pipeline.launch import _hydras_basic_sweeper, clean_stale, planned_sweep
-from pipeline import sweep
+from pipeline import launch, sweep
 from pipeline.sweep import Plan, PlannedJob
 from test_cli import run_cli
 
@@ -222,11 +222,14 @@ def test_the_workers_started_during_planning_are_the_ones_the_launch_uses():
 _EARLY_KERNELS = """
 import json, os
 from pipeline import launch, sweep
+from eha import simulator
 
 plan = sweep.plan("run", ["-m", "seed=0,1", "name=early"], on_launcher=launch.start_workers)
-prepared = len(launch._preparing)
 launch.compile_kernels(plan)
-loaded = [future.result() for future in launch._preparing[prepared:]]
+{kill}
+compiler = None if {killed} else launch._kernels[0].result()  # the pid of the worker that compiled them
+here = [len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)]
+launch.wait_for_kernels()
 
 
 def probe():
@@ -234,23 +237,34 @@ def probe():
     return os.getpid(), len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)
 
 
-probes = []
-while len(probes) < 40 and not any(pid in loaded for pid, *_ in probes):  # until a worker that loaded them answers
-    probes.append(launch._started.submit(probe).result())
-print(json.dumps([loaded, sorted(launch._started._processes), probes]))
+probes = [] if {killed} else [launch._started.submit(probe).result() for _ in range(12)]
+print(json.dumps([compiler, sorted(launch._started._processes), here, probes, launch._kernels is None,
+                  [len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)]]))
 """
 
 
-def test_the_early_workers_load_the_kernels_the_launching_process_compiled(tmp_path):
-    # once compiled (or loaded) here, the kernels are loaded by the waiting workers too, not
-    # by each worker's first job
-    proc = subprocess.run([sys.executable, "-c", _EARLY_KERNELS], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    loaded, started, probes = json.loads(proc.stdout.splitlines()[-1])
-    assert len(loaded) == 2 and set(loaded) <= set(started)
-    assert all(signatures == [1, 1] for pid, *signatures in probes if pid in loaded)
-    assert any(pid in loaded for pid, *_ in probes)
+def _early_kernels(tmp_path, killed: bool) -> list:
+    kill = "import signal; [os.kill(pid, signal.SIGKILL) for pid in list(launch._started._processes)]" if killed else ""
+    proc = subprocess.run([sys.executable, "-c", _EARLY_KERNELS.format(kill=kill, killed=killed)], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+def test_an_early_worker_compiles_the_kernels_and_the_others_load_them_before_the_first_job(tmp_path):
+    # the launching process goes on starting the launch meanwhile, and compiles nothing itself
+    compiler, started, here, probes, done, after = _early_kernels(tmp_path, killed=False)
+    assert compiler in started and here == [0, 0] and done and after == [0, 0]
+    assert {pid for pid, *_ in probes} <= set(started)
+    assert all(signatures == [1, 1] for pid, *signatures in probes if pid == compiler)
+    assert any(pid == compiler for pid, *_ in probes)
+
+
+def test_the_launching_process_compiles_the_kernels_if_the_workers_pool_broke(tmp_path):
+    # kill -9 of the workers while one of them loads the kernels: the launch's pool will be
+    # another one, and this process compiles (loads) them before it starts
+    *_, done, after = _early_kernels(tmp_path, killed=True)
+    assert done and after == [1, 1]
 
 
 _KILLED_EARLY = """
@@ -320,3 +334,19 @@ def test_a_sweep_refused_after_its_workers_started_stops_them():
     proc = subprocess.run([sys.executable, "-c", _REFUSED_SWEEP], capture_output=True, text=True)
     assert "nope" in proc.stderr and "pso" in proc.stderr, proc.stderr
     assert proc.stdout.split() == ["2", "True", "True", "False"], proc.stdout + proc.stderr
+
+
+def test_the_joblib_launcher_waits_for_the_kernels_before_it_launches(monkeypatch):
+    # compile_kernels may have handed them to an early worker: Hydra's launch of the first job
+    # comes after the launcher's setup, which waits for it
+    from hydra.core.plugins import Plugins
+    from hydra.types import HydraContext
+
+    waits = []
+    monkeypatch.setattr(launch, "wait_for_kernels", lambda: waits.append("waited"))
+    joblib = Plugins.instance().class_name_to_class[launch.JOBLIB_LAUNCHER]
+    with launch.planned_sweep(Plan("run", True, (), Path("."))):
+        joblib().setup(hydra_context=HydraContext(config_loader=None, callbacks=None), task_function=None,
+                       config=None)
+    joblib().setup(hydra_context=HydraContext(config_loader=None, callbacks=None), task_function=None, config=None)
+    assert waits == ["waited"]

@@ -4,8 +4,9 @@ pipeline's planner already knows.
 :func:`start_workers` starts the joblib launcher's workers while the sweep is planned, and
 :func:`compile_kernels` compiles (or loads) the simulator's kernels once, in one of those
 workers (or else in the launching process) before any job, so that the workers load numba's
-cache instead of all compiling the same kernels at once on a fresh install. :func:`clean_stale` removes what killed
-writes left in the jobs' folders that no job of the launch will clean up.
+cache instead of all compiling the same kernels at once on a fresh install.
+:func:`clean_stale` removes what killed writes left in the jobs' folders that no job of the
+launch will clean up.
 
 Before a sweep starts, :func:`pipeline.sweep.plan` has composed and validated every job and
 found which are up to date. Hydra's basic sweeper would then compose every job once more, one
@@ -288,9 +289,10 @@ _kernels: tuple[Any, list[tuple[bool, str]], Any] | None = None
 def start_workers(launcher: Mapping[str, Any]) -> None:
     """Start the workers of Hydra's joblib launcher now, each importing what a job imports.
 
-    They start while this process plans the sweep, takes its locks, loads the kernels and
-    starts Hydra's app (5-7 s for the paper's grid before the launcher's first job), instead of
-    after it: a worker's start and imports take 3-4 s more before its first job. The launch
+    They start while this process plans the sweep, takes its locks and starts Hydra's app
+    (5-7 s for the paper's grid before the launcher's first job; one of them loads the kernels
+    meanwhile, :func:`compile_kernels`), instead of after it: a worker's start and imports take
+    3-4 s more before its first job. The launch
     then gets these processes, since joblib reuses a worker pool of the same settings.
     ``launcher`` is the sweep's ``hydra.launcher``; nothing is started for another launcher,
     for ``n_jobs: 1`` (joblib runs the jobs in this process) or if its settings do not resolve.

@@ -18,7 +18,7 @@ a launch: the batch holds the plan's pending jobs only, and is not composed agai
 process. A batch entry the plan does not know is launched as before (the job itself checks
 whether it is up to date). Within the same block each joblib worker composes a set of group
 choices once (:class:`SweepConfigLoader`) instead of composing every job whole, and runs each
-job with :func:`pipeline.worker_job.execute_job` (the config copied once, not five times).
+job with :func:`pipeline.worker_job.execute_job` (the config copied twice, not five times).
 """
 
 from __future__ import annotations

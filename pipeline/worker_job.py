@@ -1,4 +1,4 @@
-"""A job in a worker of Hydra's joblib launcher, with the config copied once instead of five times.
+"""A job in a worker of Hydra's joblib launcher, with its config copied twice instead of five times.
 
 Hydra's ``execute_job`` and ``run_job`` build a job's view of its config in three calls of
 ``HydraConfig.set_config`` (each a masked copy of the whole config, about 15 ms) and two deep

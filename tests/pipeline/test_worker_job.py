@@ -106,7 +106,6 @@ def test_a_job_asking_for_more_runs_hydras_own_run_job(override, monkeypatch):
         assert lean == [] and ret.status == JobStatus.COMPLETED
         assert ret.working_dir.endswith("s0") == override.startswith("hydra.job.chdir")
     finally:
-        os.chdir(Path(__file__).parent)  # Hydra's run_job changed back, but be sure
         GlobalHydra.instance().clear()
 
 

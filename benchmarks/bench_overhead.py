@@ -68,6 +68,7 @@ def worker_seconds(args: list[str], rounds: int = 3) -> dict[str, list[float]]:
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.global_hydra import GlobalHydra
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.singleton import Singleton
     from hydra.types import HydraContext, RunMode
     from hydra_plugins.hydra_joblib_launcher import _core
 
@@ -76,7 +77,8 @@ def worker_seconds(args: list[str], rounds: int = 3) -> dict[str, list[float]]:
 
     register_schemas()
     cwd = os.getcwd()
-    os.chdir(tempfile.mkdtemp(prefix="bench_worker_"))
+    folder = tempfile.TemporaryDirectory(prefix="bench_worker_")
+    os.chdir(folder.name)
     try:
         initialize_config_dir(config_dir=str(sweep.CONF_DIR), version_base="1.3")
         gh = GlobalHydra.instance()
@@ -87,7 +89,7 @@ def worker_seconds(args: list[str], rounds: int = 3) -> dict[str, list[float]]:
         (jobs,) = BasicSweeper.split_arguments(parser.parse_overrides(params + list(master.hydra.overrides.task)), None)
         context = HydraContext(config_loader=launch.SweepConfigLoader.of(gh.config_loader()),
                                callbacks=Callbacks(master))
-        state = launch.Singleton.get_state()
+        state = Singleton.get_state()
         ways = {"Hydra's execute_job": _core.execute_job, "pipeline.worker_job.execute_job": worker_job.execute_job}
         for overrides in jobs:  # every group choice composed once, as in a worker
             context.config_loader.load_sweep_config(master, list(overrides))
@@ -102,6 +104,7 @@ def worker_seconds(args: list[str], rounds: int = 3) -> dict[str, list[float]]:
     finally:
         GlobalHydra.instance().clear()
         os.chdir(cwd)
+        folder.cleanup()
 
 
 def _return_at_once(cfg) -> dict:

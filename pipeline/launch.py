@@ -227,7 +227,7 @@ def compile_kernels(plan: Plan) -> None:
         return
     if _started is not None:
         try:
-            _kernels = (_started.submit(_load_kernels, kinds), kinds, _started)
+            _kernels = (_started.submit(_load_kernels, kinds), kinds)
             return
         except Exception:  # noqa: BLE001 - loky's errors of a broken pool: compiled here instead
             stop_workers()
@@ -236,21 +236,18 @@ def compile_kernels(plan: Plan) -> None:
 
 def wait_for_kernels() -> None:
     """Before a launch's first job: wait for the worker that :func:`compile_kernels` gave the
-    kernels to, then have every worker load them; if it failed or its pool broke, compile
-    them in this process (which raises the compile's own error, if that is what it was)."""
+    kernels to (the other workers load them from the cache in their first job); if it failed
+    or its pool broke, compile them in this process (which raises the compile's own error, if
+    that is what it was)."""
     global _kernels
     if _kernels is None:
         return
-    compiling, kinds, pool = _kernels
+    compiling, kinds = _kernels
     _kernels = None
     try:
         compiling.result()
     except Exception:  # noqa: BLE001 - whatever the worker met, this process meets it again or compiles
         _load_kernels(kinds)
-        return
-    with contextlib.suppress(Exception):  # best effort: a worker's first job loads them otherwise
-        for _ in range(pool._max_workers):
-            pool.submit(_load_kernels, kinds)
 
 
 def _kernel_kind(config: dict) -> tuple[bool, str]:
@@ -282,8 +279,8 @@ def _load_kernels(kinds: Sequence[tuple[bool, str]]) -> int:
 _started: Any = None
 _preparing: list[Any] = []
 #: The kernels a worker of that pool compiles or loads for the launch (:func:`compile_kernels`):
-#: the future of its task, the kinds of kernels, the pool.
-_kernels: tuple[Any, list[tuple[bool, str]], Any] | None = None
+#: the future of its task and the kinds of kernels.
+_kernels: tuple[Any, list[tuple[bool, str]]] | None = None
 
 
 def start_workers(launcher: Mapping[str, Any]) -> None:

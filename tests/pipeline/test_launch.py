@@ -251,7 +251,7 @@ def _early_kernels(tmp_path, killed: bool) -> list:
     return json.loads(proc.stdout.splitlines()[-1])
 
 
-def test_an_early_worker_compiles_the_kernels_and_the_others_load_them_before_the_first_job(tmp_path):
+def test_an_early_worker_compiles_the_kernels_before_the_first_job(tmp_path):
     # the launching process goes on starting the launch meanwhile, and compiles nothing itself
     compiler, started, here, probes, done, after = _early_kernels(tmp_path, killed=False)
     assert compiler in started and here == [0, 0] and done and after == [0, 0]

@@ -16,6 +16,7 @@ import numpy as np
 
 from ._jit import kernel
 from .branches import FREE, limited
+from .plant import pressure_drop
 
 MSMC_CODE, CSMC_CODE = 0, 1
 GAIN_NAMES: tuple[str, ...] = ("c1", "c2", "Q", "K")
@@ -153,6 +154,18 @@ def setting_values(ctrl):
 
 
 @kernel(inline="always")
+def input_gain(x3, demand, p, floor):
+    """The input gain g of eq. (3) that a law divides its demand by, N/(cm^2 s V), for a valve flow of the sign of ``demand`` (a symmetric valve retracts
+    through Pa + x3), with Pa -+ x3 kept above ``floor``; and d(ln g)/dx3, cm^2/N (0 where
+    the floor holds)."""
+    drop = pressure_drop(x3, demand, p)
+    g = (p[6] / p[5]) * p[7] * math.sqrt(max(drop, floor) / 2.0)
+    if drop <= floor:
+        return g, 0.0
+    return g, (0.5 if (p[9] != 0.0 and demand < 0.0) else -0.5) / drop
+
+
+@kernel(inline="always")
 def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     """Valve demand u (V, before saturation) and sliding variable S of either controller.
 
@@ -161,7 +174,7 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
     does; ``p`` the plant model the law is designed on (packed PlantParams, which need not be
     the true plant's); ``layer`` the branch of sat(S/phi) (FREE: the one S is on).
     """
-    m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    m, s, f, k, kl, kc = p[0], p[1], p[2], p[3], p[4], p[5]
     c1, c2, Q, K = gains[0], gains[1], gains[2], gains[3]
     code, phi, floor = int(ctrl[0]), ctrl[2], ctrl[3]
     f_ff = ctrl[4] * load if ctrl[1] != 0.0 else 0.0
@@ -185,9 +198,7 @@ def control_law(x1, x2, x3, z, r, r1, r2, r3, gains, ctrl, load, p, layer=FREE):
             + (k / m) * x2 + (f / m) * a + (s / m) * ((s / kc) * x2 + (kl / kc) * x3)
         )
         scale = s / m
-    # input gain of eq. (3); a symmetric valve retracts through Pa + x3, and u < 0 exactly
-    # when the demand is (g > 0)
-    drop = Pa + x3 if (p[9] != 0.0 and demand < 0.0) else Pa - x3
-    g = (c / kc) * kv * math.sqrt(max(drop, floor) / 2.0)
+    # u < 0 exactly when the demand is (g > 0)
+    g, _ = input_gain(x3, demand, p, floor)
     u = demand / (scale * g)  # 1.0 * g is g exactly: the MSMC's u is unchanged
     return u, S

@@ -30,11 +30,13 @@ import math
 
 import numpy as np
 
+from . import affine as aff
 from . import dop853 as dop
 from ._jit import kernel, kernel_variant
 from .branches import ABOVE, BELOW, FREE, branch_of, limiter_margin
 from .closed_loop import N_STATES, closed_loop_rhs_at_inputs, inputs_at
 from .controllers import setting_values
+from .linalg import lu_factor as _lu_factor, lu_solve as _lu_solve
 from .plant import parameter_values
 
 # RODAS coefficients (Hairer & Wanner, Solving ODEs II, Sec. VI.4; code RODAS, METH=1) in the
@@ -93,6 +95,13 @@ EXPLICIT_GAIN, TRIAL_STEPS, EXPLICIT_RUN, TRIAL_BACKOFF, TRIAL_BACKOFF_MAX = 2.0
 # False in :func:`integrate`, True in :func:`integrate_auto`: numba drops the branches this
 # constant decides before typing, so the RODAS-only kernel does not compile DOP853's code (13 s)
 _AUTO = False
+# True in :func:`integrate_expm` only (with _AUTO): exact steps where the loop is affine
+_EXPM = False
+# solver.method expm: after an affine phase that ended within AFFINE_SHORT exact steps, the
+# numerical steps go on for twice as many grid steps as the last time before the next try
+# (from AFFINE_HOLD up to AFFINE_HOLD_MAX), so that a loop grazing a limit does not flip back
+# and forth at every step.
+AFFINE_SHORT, AFFINE_HOLD, AFFINE_HOLD_MAX = 4, 2, 1024
 
 # Status codes of a run.
 OK, DIVERGED, STEP_LIMIT, STEP_UNDERFLOW = 0, 1, 2, 3
@@ -102,51 +111,6 @@ STATUS_NAMES = {OK: "ok", DIVERGED: "diverged", STEP_LIMIT: "step limit", STEP_U
 # at rest does not get an increment lost in the rounding of a large derivative.
 _FD_FLOOR = np.array([1e-2, 1e-1, 1.0, 1e-4])
 _SQRT_EPS = math.sqrt(_EPS)
-
-
-@kernel(inline="always")
-def _lu_factor(a, piv):
-    """In-place LU with partial pivoting of a small dense matrix; False if singular.
-
-    The diagonal holds the pivots' reciprocals, so that the six solves of a step multiply
-    instead of dividing (a division's latency, in a chain, was a quarter of their time)."""
-    n = a.shape[0]
-    for col in range(n):
-        best = col
-        for row in range(col + 1, n):
-            if abs(a[row, col]) > abs(a[best, col]):
-                best = row
-        piv[col] = best
-        if a[best, col] == 0.0 or not math.isfinite(a[best, col]):
-            return False
-        if best != col:
-            for j in range(n):
-                a[col, j], a[best, j] = a[best, j], a[col, j]
-        inverse = 1.0 / a[col, col]
-        a[col, col] = inverse
-        for row in range(col + 1, n):
-            a[row, col] *= inverse
-            factor = a[row, col]
-            for j in range(col + 1, n):
-                a[row, j] -= factor * a[col, j]
-    return True
-
-
-@kernel(inline="always")
-def _lu_solve(a, piv, b):
-    """Solve in place with the factors of :func:`_lu_factor` (reciprocal pivots)."""
-    n = a.shape[0]
-    for i in range(n):
-        j = piv[i]
-        if j != i:
-            b[i], b[j] = b[j], b[i]
-    for i in range(n):
-        for j in range(i):
-            b[i] -= a[i, j] * b[j]
-    for i in range(n - 1, -1, -1):
-        for j in range(i + 1, n):
-            b[i] -= a[i, j] * b[j]
-        b[i] *= a[i, i]
 
 
 @kernel(inline="always")
@@ -459,6 +423,22 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
     poly = np.empty((dop.INTERPOLATOR_POWER, n))
     y_stage, f_stage = np.empty(n), np.empty(n)
     explicit = was_explicit = False
+    # method expm: the numerical steps aim at the grid point ``target`` (-1: none) once the
+    # state is where the loop is affine, and the exact steps take over there
+    affine = False
+    target = -1
+    hold, hold_until = AFFINE_HOLD, 0.0
+    if _EXPM:
+        affine = aff.affine_possible(p, pm, ref, lp)
+        n_sub = max(1, int(math.ceil(sample_time / aff.AFFINE_STEP - 1e-9)))
+        h_grid = sample_time / n_sub
+        omega = ref[3]
+        # one model per branch of sat(S/phi) (BELOW, INSIDE, ABOVE), built where first needed
+        models = np.empty((3, aff.N_AUGMENTED, aff.N_AUGMENTED))
+        propagators = np.empty((3, aff.N_AUGMENTED, aff.N_AUGMENTED))
+        observations = np.empty((3, aff.N_ROWS, aff.N_AUGMENTED))
+        built = np.zeros(3, dtype=np.int64)  # 0: not yet, 1: built, -1: not finite
+        Y = np.empty(aff.N_AUGMENTED)
     # method auto: outside the layer, DOP853 is tried after RODAS steps there, and kept while
     # its steps are EXPLICIT_GAIN times the length of the last RODAS step the error control
     # chose; after a failed trial the next one waits twice as many RODAS steps
@@ -494,6 +474,12 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
 
     while t < duration and next_sample < n_samples:
         t_stop = min(breakpoints[segment] if segment < n_bp else duration, duration)
+        at_target = False
+        if _EXPM and target >= 0:
+            t_target = target * h_grid
+            if t_target < t_stop - 1e-12 * max(1.0, t_stop):
+                t_stop = t_target
+                at_target = True
         # the branches held for this step: the ones the state is on (chosen once f0 is known)
         # or, when the last step ended just before a switching point, the ones past it; f0 is
         # their right-hand side
@@ -534,7 +520,8 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
             if h < 1e-14 * max(1.0, t):
                 return math.inf, STEP_UNDERFLOW, n_steps
             # at a breakpoint, the reference's limit from the left (its third derivative jumps)
-            r_end = inputs_at(t_stop * (1.0 - _EPS) if last else t + h, ref, base_load, lp)
+            r_end = inputs_at(t_stop * (1.0 - _EPS) if last and not at_target else (t_stop if last else t + h),
+                              ref, base_load, lp)
             if _AUTO and explicit:
                 for i in range(n):
                     k_explicit[0, i] = f0[i]
@@ -690,13 +677,50 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         t = t_new
         r, r1, r2, r3, F = r_end
         h = min(h_next, h_max)
-        if last:
+        if last and not at_target:
             segment += 1
             # the next segment starts from the derivative with the new edge's jerk, and small
             r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)
             refresh = True
             h = min(h, H_RESTART)
             have_prev = False
+
+        if _EXPM and affine:
+            if at_target and last:
+                target = -1
+                branch = branch_of(S, phi)
+                if not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm):
+                    if built[branch + 1] == 0:
+                        ok = aff.affine_model(y, r, r1, r2, r3, F, omega, gains, ctrl, pm, p, u_max, branch,
+                                              h_grid, models[branch + 1], observations[branch + 1],
+                                              propagators[branch + 1])
+                        built[branch + 1] = 1 if ok else -1
+                if not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm) and built[branch + 1] == 1:
+                    aff.augmented_state(y, r, r1, r2, r3, F, omega, Y)
+                    grid, next_sample, sse, segment, exact_steps, outcome = aff.affine_phase(
+                        Y, propagators[branch + 1], observations[branch + 1], int(round(t / h_grid)), n_sub,
+                        h_grid, next_sample, n_samples, r_samples, samples_out, sse, breakpoints, segment, ref,
+                        base_load, lp, omega, phi, u_max, branch, pm, ctrl[3], position_limit)
+                    n_steps += exact_steps
+                    if outcome == aff.DIVERGED:
+                        return math.inf, DIVERGED, n_steps
+                    if outcome == aff.FINISHED:
+                        break
+                    if exact_steps > 0:
+                        # the numerical steps go on from where the exact ones stopped
+                        t = grid * h_grid
+                        for i in range(n):
+                            y[i] = Y[i]
+                        r, r1, r2, r3, F = inputs_at(t, ref, base_load, lp)
+                        refresh = True
+                        have_prev = False
+                        h = min(h, h_grid)
+                    hold = AFFINE_HOLD if exact_steps >= AFFINE_SHORT else min(2 * hold, AFFINE_HOLD_MAX)
+                else:
+                    hold = min(2 * hold, AFFINE_HOLD_MAX)
+                hold_until = t + hold * h_grid
+            elif target < 0 and not pending and t >= hold_until and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm):
+                target = int(math.floor(t / h_grid + 1e-9)) + 1
 
     if not math.isfinite(sse):
         return math.inf, DIVERGED, n_steps
@@ -706,3 +730,6 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
 #: :func:`integrate` with DOP853 where the loop is not stiff (``solver.method: auto``), the
 #: same code compiled with ``_AUTO`` true; needs ``explicit_rtol`` > 0.
 integrate_auto = kernel_variant(integrate, "integrate_auto", _AUTO=True)
+#: :data:`integrate_auto` with exact steps (:mod:`eha.affine`) wherever the loop is affine
+#: (``solver.method: expm``).
+integrate_expm = kernel_variant(integrate, "integrate_expm", _AUTO=True, _EXPM=True)

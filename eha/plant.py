@@ -115,13 +115,20 @@ def parameter_values(p):
 
 
 @kernel(inline="always")
+def pressure_drop(x3, u, p):
+    """Twice the valve's pressure drop in eq. (3), N/cm^2, for a valve input of the sign of
+    ``u``: Pa - x3, or Pa + x3 when a symmetric valve retracts (u < 0)."""
+    return p[8] + x3 if (p[9] != 0.0 and u < 0.0) else p[8] - x3
+
+
+@kernel(inline="always")
 def plant_derivatives(x1, x2, x3, u, load, p):
     """Right-hand side of eq. (1)-(3) for valve input ``u`` (V) and load force ``load`` (N).
 
     Returns ``(x1', x2', x3')`` in cm/s, cm/s^2 and N/(cm^2 s).
     """
     m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
-    drop = Pa + x3 if (p[9] != 0.0 and u < 0.0) else Pa - x3  # twice the valve's pressure drop
+    drop = pressure_drop(x3, u, p)
     dx1 = x2  # (1)
     dx2 = (-k * x1 - f * x2 + s * x3 - load) / m  # (2)
     dx3 = -(s / kc) * x2 - (kl / kc) * x3 + (c / kc) * math.sqrt(max(drop, 0.0) / 2.0) * kv * u  # (3)

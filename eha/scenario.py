@@ -13,7 +13,7 @@ from .reference import Reference, ShapedSquareWave
 
 
 #: ``solver.method`` choices: RODAS for every step, or DOP853 where the loop is not stiff.
-METHODS = ("rodas", "auto")
+METHODS = ("rodas", "auto", "expm")
 
 
 @dataclass(frozen=True)

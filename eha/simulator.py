@@ -11,7 +11,7 @@ from ._jit import kernel, kernel_variant
 from .closed_loop import N_STATES, inputs_at
 from .controllers import SlidingModeController, control_law, make_controller
 from .ensemble import Ensemble
-from .integrator import OK, STATUS_NAMES, integrate, integrate_auto
+from .integrator import OK, STATUS_NAMES, integrate, integrate_auto, integrate_expm
 from .reference import reference_series
 from .sampled import integrate_sampled
 from .scenario import Scenario, SolverSettings
@@ -121,7 +121,7 @@ def _kernel_args(scenario: Scenario, controller: SlidingModeController,
         float(solver.h_max),
         int(solver.max_steps),
         float(solver.position_limit),
-        float(solver.explicit_rtol if solver.method == "auto" else 0.0),
+        float(solver.explicit_rtol if solver.method != "rodas" else 0.0),
     )
 
 
@@ -167,12 +167,16 @@ def _sse_batch_sampled(gains, ctrl, pm, plants, loads, ref, lp, u_max, duration,
 
 #: :func:`_sse_batch_continuous` on :func:`eha.integrator.integrate_auto` (``solver.method: auto``).
 _sse_batch_auto = kernel_variant(_sse_batch_continuous, "_sse_batch_auto", integrate=integrate_auto)
+#: ... and on :func:`eha.integrator.integrate_expm` (``solver.method: expm``).
+_sse_batch_expm = kernel_variant(_sse_batch_continuous, "_sse_batch_expm", integrate=integrate_expm)
+_BATCHES = {"rodas": _sse_batch_continuous, "auto": _sse_batch_auto, "expm": _sse_batch_expm}
+_INTEGRATORS = {"rodas": integrate, "auto": integrate_auto, "expm": integrate_expm}
 
 
-def _sse_batch(gains: np.ndarray, ctrl: np.ndarray, *args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _sse_batch(method: str, gains: np.ndarray, ctrl: np.ndarray, *args) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if ctrl[5] > 0.0:
         return _sse_batch_sampled(gains, ctrl, *args)
-    return (_sse_batch_auto if args[-1] > 0.0 else _sse_batch_continuous)(gains, ctrl, *args)
+    return _BATCHES[method](gains, ctrl, *args)
 
 
 @kernel
@@ -211,7 +215,8 @@ def sse_batch(scenario: Scenario, controller: str | SlidingModeController, gains
     """Score an (n, 4) batch of gain sets in one compiled call; never raises on divergence."""
     ctrl = make_controller(controller)
     g = check_gains(gains, ctrl)
-    sse_values, status, steps = _sse_batch(np.ascontiguousarray(g), *_kernel_args(scenario, ctrl))
+    sse_values, status, steps = _sse_batch(scenario.solver.method, np.ascontiguousarray(g),
+                                           *_kernel_args(scenario, ctrl))
     return BatchResult(sse_values[:, 0], status[:, 0], steps[:, 0])
 
 
@@ -229,7 +234,7 @@ def sse_ensemble(scenario: Scenario, controller: str | SlidingModeController, ga
     """
     ctrl = make_controller(controller)
     g = check_gains(gains, ctrl)
-    sse_values, status, steps = _sse_batch(np.ascontiguousarray(g),
+    sse_values, status, steps = _sse_batch(scenario.solver.method, np.ascontiguousarray(g),
                                            *_kernel_args(scenario, ctrl, ensemble.packed(), ensemble.loads))
     return BatchResult(sse_values, status, steps)
 
@@ -272,7 +277,7 @@ def simulate(scenario: Scenario, controller: str | SlidingModeController, gains)
     samples = np.full((scenario.n_samples, N_STATES), np.nan)
     controls = np.full((scenario.n_samples, 3), np.nan)
     if ctrl.sample_time is None:
-        run = integrate_auto if explicit_rtol > 0.0 else integrate
+        run = _INTEGRATORS[scenario.solver.method]
         value, status, steps = run(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest, explicit_rtol, samples)
     else:
         value, status, steps = integrate_sampled(g[0], c, pm, plants[0], ref, loads[0], lp, u_max, *rest,

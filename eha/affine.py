@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from ._jit import kernel
-from .branches import ABOVE, BELOW, INSIDE, branch_of, limiter_margin
+from .branches import ABOVE, BELOW, INSIDE, branch_of
 from .closed_loop import closed_loop_rhs_at_inputs, inputs_at
 from .controllers import input_gain
 from .linalg import expm
@@ -43,9 +43,10 @@ N_ROWS = 5
 #: two checks is at most this far from one (RODAS takes 0.6 ms steps at the CSMC's optimum).
 AFFINE_STEP = 1e-3
 # An exact step is taken only while the cubic through its ends' values and slopes stays this
-# far from every limit: VALVE_SLACK of u_max, LAYER_SLACK of phi, PRESSURE_SLACK of Pa,
-# plus VARIATION_SLACK of the step's variation, the cubic's own error being a small fraction
-# of it for any mode slower than 1/AFFINE_STEP.
+# far from every limit: |u_d| below (1 - VALVE_SLACK) u_max, S LAYER_SLACK phi off the layer's
+# edges, Pa -+ x3 above PRESSURE_SLACK Pa (so, above the law's floor), each by VARIATION_SLACK
+# of the step's variation too: the cubic's own error is a small fraction of it for any mode
+# slower than 1/AFFINE_STEP.
 VALVE_SLACK, LAYER_SLACK, PRESSURE_SLACK, VARIATION_SLACK = 1e-3, 1e-3, 1e-2, 2e-2
 # Outcomes of an affine phase.
 LEFT, FINISHED, DIVERGED = 0, 1, 2
@@ -60,52 +61,87 @@ def affine_possible(p, pm, ref, lp):
 
 
 @kernel(inline="always")
-def _cubic_range(v0, v1, d0, d1, h):
-    """Smallest and largest value on [0, h] of the cubic with values v0, v1 and slopes d0, d1
-    (per s) at its ends, and a bound of its variation there."""
+def _stays_positive(m0, m1, d0, d1, h):
+    """Whether the cubic with values m0, m1 and slopes d0, d1 (per s) at the ends of a step of
+    ``h`` s stays above VARIATION_SLACK of its variation there."""
+    variation = abs(m1 - m0) + h * (abs(d0) + abs(d1))
+    if min(m0, m1) > 6.0 * variation:
+        return True  # the cubic moves less than 5 variations from its ends
+    if not (m0 > 0.0 and m1 > 0.0):
+        return False
+    # p(x) = m0 + a x + b x^2 + c x^3 on [0, 1]; its interior minima are roots of p'
     a = h * d0
-    b = 3.0 * (v1 - v0) - 2.0 * a - h * d1
-    c = 2.0 * (v0 - v1) + a + h * d1
-    low, high = min(v0, v1), max(v0, v1)
-    # interior extremes: roots of a + 2 b x + 3 c x^2 in (0, 1)
+    b = 3.0 * (m1 - m0) - 2.0 * a - h * d1
+    c = 2.0 * (m0 - m1) + a + h * d1
+    low = min(m0, m1)
     if c != 0.0:
         disc = b * b - 3.0 * a * c
         if disc >= 0.0:
             root = math.sqrt(disc)
             for x in ((-b + root) / (3.0 * c), (-b - root) / (3.0 * c)):
                 if 0.0 < x < 1.0:
-                    value = v0 + x * (a + x * (b + x * c))
-                    low, high = min(low, value), max(high, value)
+                    low = min(low, m0 + x * (a + x * (b + x * c)))
     elif b != 0.0:
         x = -a / (2.0 * b)
         if 0.0 < x < 1.0:
-            value = v0 + x * (a + x * b)
-            low, high = min(low, value), max(high, value)
-    return low, high, abs(v1 - v0) + h * (abs(d0) + abs(d1))
+            low = min(low, m0 + x * (a + x * b))
+    return low > VARIATION_SLACK * variation
+
+
+# a margin that does not apply
+_FAR = 1e300
 
 
 @kernel(inline="always")
-def _within_limits(S_low, S_high, u_low, u_high, x3_low, x3_high, phi, u_max, layer, pm):
-    """Whether S stays on ``layer``, u_d within the valve's limits and Pa -+ x3 positive, with
-    their slacks, for ranges of the three."""
+def _margins(S, dS, D, dD, x3, dx3, valve_form, phi, u_max, layer, pm):
+    """The distances to the limits of the affine loop (> 0 within them) and their rates:
+    S to its branch's edges (two inside the layer), the valve's U^2 g^2 - D^2 with g^2 affine
+    in x3 (``valve_form``: for D >= 0 and D < 0), and Pa -+ x3 to the pressure slack."""
     if layer == ABOVE:
-        layer_ok = S_low > phi * (1.0 + LAYER_SLACK)
+        layer_a, rate_a, layer_b, rate_b = S - phi * (1.0 + LAYER_SLACK), dS, _FAR, 0.0
     elif layer == BELOW:
-        layer_ok = S_high < -phi * (1.0 + LAYER_SLACK)
+        layer_a, rate_a, layer_b, rate_b = -S - phi * (1.0 + LAYER_SLACK), -dS, _FAR, 0.0
     else:
-        layer_ok = S_high < phi * (1.0 - LAYER_SLACK) and S_low > -phi * (1.0 - LAYER_SLACK)
-    valve_ok = u_high < u_max * (1.0 - VALVE_SLACK) and u_low > -u_max * (1.0 - VALVE_SLACK)
-    pressure_ok = pm[8] - x3_high > PRESSURE_SLACK * pm[8]
-    if pm[9] != 0.0:
-        pressure_ok = pressure_ok and pm[8] + x3_low > PRESSURE_SLACK * pm[8]
-    return layer_ok and valve_ok and pressure_ok
+        layer_a, rate_a = phi * (1.0 - LAYER_SLACK) - S, -dS
+        layer_b, rate_b = S + phi * (1.0 - LAYER_SLACK), dS
+    symmetric = pm[9] != 0.0
+    valve, valve_rate = _FAR, 0.0
+    if u_max < math.inf:
+        U2 = (u_max * (1.0 - VALVE_SLACK)) ** 2
+        side = 2 if (symmetric and D < 0.0) else 0
+        valve = U2 * (valve_form[side] + valve_form[side + 1] * x3) - D * D
+        valve_rate = U2 * valve_form[side + 1] * dx3 - 2.0 * D * dD
+    reserve = pm[8] * (1.0 - PRESSURE_SLACK)
+    pressure_b, pressure_rate_b = (reserve + x3, dx3) if symmetric else (_FAR, 0.0)
+    return layer_a, rate_a, layer_b, rate_b, valve, valve_rate, reserve - x3, -dx3, pressure_b, pressure_rate_b
+
+
+@kernel(inline="always")
+def _margins_positive(m):
+    return m[0] > 0.0 and m[2] > 0.0 and m[4] > 0.0 and m[6] > 0.0 and m[8] > 0.0
+
+
+@kernel(inline="always")
+def _margins_stay_positive(m0, m1, h):
+    return (_stays_positive(m0[0], m1[0], m0[1], m1[1], h) and _stays_positive(m0[2], m1[2], m0[3], m1[3], h)
+            and _stays_positive(m0[4], m1[4], m0[5], m1[5], h) and _stays_positive(m0[6], m1[6], m0[7], m1[7], h)
+            and _stays_positive(m0[8], m1[8], m0[9], m1[9], h))
 
 
 @kernel(inline="always")
 def in_affine_regime(S, u_demand, x3, phi, u_max, pm):
     """Whether a state with sliding variable S, valve demand u_demand (V) and load pressure x3
     (N/cm^2) is where the loop is affine, with the slacks of an exact step."""
-    return _within_limits(S, S, u_demand, u_demand, x3, x3, phi, u_max, branch_of(S, phi), pm)
+    layer = branch_of(S, phi)
+    if layer == ABOVE:
+        layer_ok = S > phi * (1.0 + LAYER_SLACK)
+    elif layer == BELOW:
+        layer_ok = S < -phi * (1.0 + LAYER_SLACK)
+    else:
+        layer_ok = abs(S) < phi * (1.0 - LAYER_SLACK)
+    reserve = pm[8] * (1.0 - PRESSURE_SLACK)
+    pressure_ok = x3 < reserve and (pm[9] == 0.0 or x3 > -reserve)
+    return layer_ok and abs(u_demand) < u_max * (1.0 - VALVE_SLACK) and pressure_ok
 
 
 @kernel(inline="always")
@@ -128,10 +164,12 @@ def _to_augmented(gradient, value, base, w, row):
 
 
 @kernel
-def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h, model, rows, propagator):
+def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h, model, rows, valve_form,
+                 propagator):
     """The affine loop on branch ``layer`` of sat(S/phi), from its right-hand side around the
-    state ``y`` with the inputs there: M into ``model``, the observation rows into ``rows`` and
-    expm(M h) into ``propagator``. False if any of them is not finite.
+    state ``y`` with the inputs there: M into ``model``, the observation rows into ``rows``,
+    g^2 = a + b x3 as (a, b) for D >= 0 and for D < 0 into ``valve_form``, and expm(M h) into
+    ``propagator``. False if any of them is not finite.
 
     The differences are of unit steps in each of x1 (cm), x2 (cm/s), x3 (N/cm^2), z (cm s),
     r, r', r'', r''' and F_L (N): exact for an affine map, and small against the pressure
@@ -180,6 +218,10 @@ def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h,
         rows[DS_ROW, j] = ds
         rows[DD_ROW, j] = dd
         rows[DX3_ROW, j] = model[X3, j]
+    for side, sign in ((0, 1.0), (2, -1.0)):
+        g, slope = input_gain(y[2], sign, pm, ctrl[3])
+        valve_form[side + 1] = 2.0 * g * g * slope
+        valve_form[side] = g * g - valve_form[side + 1] * y[2]
     for i in range(N_AUGMENTED):
         for j in range(N_AUGMENTED):
             if not math.isfinite(model[i, j]):
@@ -205,23 +247,38 @@ def augmented_state(y, r, r1, r2, r3, load, w, Y):
 
 
 @kernel(inline="always")
-def _observe(Y, rows, pm, floor):
-    """S, S', u_d, u_d', x3, x3' at the augmented state Y."""
-    S = dS = D = dD = dx3 = 0.0
-    for j in range(N_AUGMENTED):
+def _drives(propagator, rows, Y, drive, observed_drive):
+    """The parts of a step and of the observations that come from the level, the load and the
+    constant, which hold between breakpoints."""
+    for i in range(LEVEL):
+        acc = 0.0
+        for j in range(LEVEL, N_AUGMENTED):
+            acc += propagator[i, j] * Y[j]
+        drive[i] = acc
+    for i in range(N_ROWS):
+        acc = 0.0
+        for j in range(LEVEL, N_AUGMENTED):
+            acc += rows[i, j] * Y[j]
+        observed_drive[i] = acc
+
+
+@kernel(inline="always")
+def _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm):
+    """:func:`_margins` at the augmented state Y."""
+    S, dS, D, dD, dx3 = (observed_drive[S_ROW], observed_drive[DS_ROW], observed_drive[D_ROW],
+                         observed_drive[DD_ROW], observed_drive[DX3_ROW])
+    for j in range(LEVEL):
         S += rows[S_ROW, j] * Y[j]
         dS += rows[DS_ROW, j] * Y[j]
         D += rows[D_ROW, j] * Y[j]
         dD += rows[DD_ROW, j] * Y[j]
         dx3 += rows[DX3_ROW, j] * Y[j]
-    g, slope = input_gain(Y[X3], D, pm, floor)
-    u_d = D / g
-    return S, dS, u_d, dD / g - u_d * slope * dx3, Y[X3], dx3
+    return _margins(S, dS, D, dD, Y[X3], dx3, valve_form, phi, u_max, layer, pm)
 
 
 @kernel
-def affine_phase(Y, propagator, rows, grid, n_sub, h, next_sample, n_samples, r_samples, samples_out, sse,
-                 breakpoints, segment, ref, base_load, lp, w, phi, u_max, layer, pm, floor, position_limit):
+def affine_phase(Y, propagator, rows, valve_form, grid, n_sub, h, next_sample, n_samples, r_samples, samples_out,
+                 sse, breakpoints, segment, ref, base_load, lp, w, phi, u_max, layer, pm, position_limit):
     """Exact steps of length ``h`` from the grid point ``grid`` (t = grid h, Y there) while the
     loop stays affine on branch ``layer``, scoring the samples (every ``n_sub``-th point).
 
@@ -235,9 +292,13 @@ def affine_phase(Y, propagator, rows, grid, n_sub, h, next_sample, n_samples, r_
     n_bp = breakpoints.shape[0]
     store = samples_out.shape[0] >= n_samples
     Y_new = np.empty(N_AUGMENTED)
-    S0, dS0, u0, du0, p0, dp0 = _observe(Y, rows, pm, floor)
+    drive = np.empty(LEVEL)
+    observed_drive = np.empty(N_ROWS)
+    _drives(propagator, rows, Y, drive, observed_drive)
+    m0 = _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm)
     steps = 0
-    if not _within_limits(S0, S0, u0, u0, p0, p0, phi, u_max, layer, pm):
+    to_sample = n_sub - grid % n_sub  # grid steps to the next sample
+    if not _margins_positive(m0):
         return grid, next_sample, sse, segment, steps, LEFT
     while True:
         t_next = (grid + 1) * h
@@ -248,20 +309,14 @@ def affine_phase(Y, propagator, rows, grid, n_sub, h, next_sample, n_samples, r_
                 return grid, next_sample, sse, segment, steps, LEFT
             at_breakpoint = breakpoints[segment] <= t_next + tolerance
         for i in range(LEVEL):
-            acc = 0.0
-            for j in range(N_AUGMENTED):
+            acc = drive[i]
+            for j in range(LEVEL):
                 acc += propagator[i, j] * Y[j]
             Y_new[i] = acc
         for i in range(LEVEL, N_AUGMENTED):
             Y_new[i] = Y[i]
-        S1, dS1, u1, du1, p1, dp1 = _observe(Y_new, rows, pm, floor)
-        S_low, S_high, S_var = _cubic_range(S0, S1, dS0, dS1, h)
-        u_low, u_high, u_var = _cubic_range(u0, u1, du0, du1, h)
-        p_low, p_high, p_var = _cubic_range(p0, p1, dp0, dp1, h)
-        if not _within_limits(S_low - VARIATION_SLACK * S_var, S_high + VARIATION_SLACK * S_var,
-                              u_low - VARIATION_SLACK * u_var, u_high + VARIATION_SLACK * u_var,
-                              p_low - VARIATION_SLACK * p_var, p_high + VARIATION_SLACK * p_var,
-                              phi, u_max, layer, pm):
+        m1 = _observed_margins(Y_new, rows, observed_drive, valve_form, phi, u_max, layer, pm)
+        if not _margins_stay_positive(m0, m1, h):
             return grid, next_sample, sse, segment, steps, LEFT
         for i in range(N_AUGMENTED):
             Y[i] = Y_new[i]
@@ -269,7 +324,9 @@ def affine_phase(Y, propagator, rows, grid, n_sub, h, next_sample, n_samples, r_
         steps += 1
         if not abs(Y[X1]) <= position_limit:
             return grid, next_sample, sse, segment, steps, DIVERGED
-        if grid % n_sub == 0:
+        to_sample -= 1
+        if to_sample == 0:
+            to_sample = n_sub
             e = Y[X1] - r_samples[next_sample]
             sse += e * e
             if store:
@@ -278,14 +335,15 @@ def affine_phase(Y, propagator, rows, grid, n_sub, h, next_sample, n_samples, r_
             next_sample += 1
             if next_sample >= n_samples:
                 return grid, next_sample, sse, segment, steps, FINISHED
-        S0, dS0, u0, du0, p0, dp0 = S1, dS1, u1, du1, p1, dp1
+        m0 = m1
         if at_breakpoint:
-            # the reference's level or the load jumps here (r''' with it): the same state on
-            # the new inputs, which must be within the limits too
+            # the reference's level or the load jumps here (and the reference's third
+            # derivative with it): the same state on the new inputs, within the limits too
             segment += 1
             r, r1, r2, r3, load = inputs_at(t_next, ref, base_load, lp)
             Y[LEVEL] = _level(r, r1, r2, r3, w)
             Y[LOAD] = load
-            S0, dS0, u0, du0, p0, dp0 = _observe(Y, rows, pm, floor)
-            if not _within_limits(S0, S0, u0, u0, p0, p0, phi, u_max, layer, pm):
+            _drives(propagator, rows, Y, drive, observed_drive)
+            m0 = _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm)
+            if not _margins_positive(m0):
                 return grid, next_sample, sse, segment, steps, LEFT

@@ -437,6 +437,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         models = np.empty((3, aff.N_AUGMENTED, aff.N_AUGMENTED))
         propagators = np.empty((3, aff.N_AUGMENTED, aff.N_AUGMENTED))
         observations = np.empty((3, aff.N_ROWS, aff.N_AUGMENTED))
+        valve_forms = np.empty((3, 4))
         built = np.zeros(3, dtype=np.int64)  # 0: not yet, 1: built, -1: not finite
         Y = np.empty(aff.N_AUGMENTED)
     # method auto: outside the layer, DOP853 is tried after RODAS steps there, and kept while
@@ -686,21 +687,22 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
             have_prev = False
 
         if _EXPM and affine:
-            if at_target and last:
+            if target >= 0 and t >= target * h_grid - 1e-12 * max(1.0, t):
+                # on the grid point the steps aimed at (or on a breakpoint there)
                 target = -1
                 branch = branch_of(S, phi)
                 if not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm):
                     if built[branch + 1] == 0:
                         ok = aff.affine_model(y, r, r1, r2, r3, F, omega, gains, ctrl, pm, p, u_max, branch,
                                               h_grid, models[branch + 1], observations[branch + 1],
-                                              propagators[branch + 1])
+                                              valve_forms[branch + 1], propagators[branch + 1])
                         built[branch + 1] = 1 if ok else -1
                 if not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm) and built[branch + 1] == 1:
                     aff.augmented_state(y, r, r1, r2, r3, F, omega, Y)
                     grid, next_sample, sse, segment, exact_steps, outcome = aff.affine_phase(
-                        Y, propagators[branch + 1], observations[branch + 1], int(round(t / h_grid)), n_sub,
-                        h_grid, next_sample, n_samples, r_samples, samples_out, sse, breakpoints, segment, ref,
-                        base_load, lp, omega, phi, u_max, branch, pm, ctrl[3], position_limit)
+                        Y, propagators[branch + 1], observations[branch + 1], valve_forms[branch + 1],
+                        int(round(t / h_grid)), n_sub, h_grid, next_sample, n_samples, r_samples, samples_out, sse,
+                        breakpoints, segment, ref, base_load, lp, omega, phi, u_max, branch, pm, position_limit)
                     n_steps += exact_steps
                     if outcome == aff.DIVERGED:
                         return math.inf, DIVERGED, n_steps

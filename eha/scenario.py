@@ -12,7 +12,8 @@ from .plant import PlantParams
 from .reference import Reference, ShapedSquareWave
 
 
-#: ``solver.method`` choices: RODAS for every step, or DOP853 where the loop is not stiff.
+#: ``solver.method`` choices: RODAS for every step, DOP853 where the loop is not stiff, and
+#: with that the matrix exponential where it is affine.
 METHODS = ("rodas", "auto", "expm")
 
 
@@ -42,9 +43,13 @@ class SolverSettings:
         ``"auto"`` (default since 0.3.0): where S is outside the boundary layer (the reaching
         law's stiffness gone), DOP853 steps wherever they come out at least twice as long as
         RODAS's; RODAS steps elsewhere (:data:`eha.integrator.integrate_auto`). ``"rodas"``:
-        every step is a RODAS step (the default of 0.2.0).
+        every step is a RODAS step (the default of 0.2.0). ``"expm"``: ``"auto"``, and exact
+        steps of the matrix exponential on the sample grid wherever the loop is affine (the
+        valve off its limits, S on one branch of sat(S/phi), the law's square root the plant's;
+        :mod:`eha.affine`), 5x faster than ``"auto"`` at the CSMC's ringing optimum.
     explicit_rtol : float
-        Relative tolerance of the DOP853 steps under ``"auto"`` (absolute ones: ``atol``).
+        Relative tolerance of the DOP853 steps under ``"auto"`` and ``"expm"`` (absolute ones:
+        ``atol``).
         Tighter than ``rtol``: at the CSMC's ringing optimum (400 periods of an undamped
         oscillation) the explicit steps' error accumulates; 1e-6 keeps the SSE within 3e-4
         of the converged one there, 1e-4 does not keep it within 1e-3
@@ -144,5 +149,6 @@ class Scenario:
 
     def breakpoints(self) -> np.ndarray:
         """Times in (0, duration) where the reference's third derivative or the load jumps, s."""
-        edges = self.reference.breakpoints(self.duration)[1:]
+        edges = self.reference.breakpoints(self.duration)
+        edges = edges[edges > 0.0]  # the run starts at 0 anyway (a filtered step's may be later)
         return np.unique(np.concatenate([edges, self.load.breakpoints(self.duration)]).astype(np.float64))

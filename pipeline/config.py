@@ -124,8 +124,8 @@ class SolverConf:
     h_max: float = 0.05
     max_steps: int = 200_000
     sampled_rtol: float = 1e-6  # between the samples of a digital controller
-    method: str = "auto"  # auto (DOP853 where S is outside the boundary layer) | rodas
-    explicit_rtol: float = 1e-6  # of the DOP853 steps under method auto
+    method: str = "auto"  # auto (DOP853 where S is outside the boundary layer) | rodas | expm (auto + exact steps)
+    explicit_rtol: float = 1e-6  # of the DOP853 steps under methods auto and expm
 
 
 @dataclass

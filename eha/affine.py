@@ -202,7 +202,9 @@ def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h,
                 gradients[i, j] = out[i] - f_base[i]
             gradients[4, j] = S - values[4]
             gradients[5, j] = u_d * g - values[5]
-    model[:, :] = 0.0
+    for i in range(N_AUGMENTED):
+        for j in range(N_AUGMENTED):
+            model[i, j] = 0.0
     for i in range(4):
         _to_augmented(gradients[i], values[i], base, w, model[i])
     model[R0, R1] = 1.0
@@ -226,7 +228,11 @@ def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h,
         for j in range(N_AUGMENTED):
             if not math.isfinite(model[i, j]):
                 return False
-    return expm(model * h, propagator)
+    scaled = np.empty((N_AUGMENTED, N_AUGMENTED))
+    for i in range(N_AUGMENTED):
+        for j in range(N_AUGMENTED):
+            scaled[i, j] = model[i, j] * h
+    return expm(scaled, propagator)
 
 
 @kernel(inline="always")

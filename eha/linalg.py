@@ -80,7 +80,9 @@ def _matmul(a, b, out):
 @kernel
 def expm(a, out):
     """exp(a) of a square matrix into ``out`` (Higham's [13/13] Pade scaling and squaring);
-    False if the Pade denominator is singular or the result is not finite."""
+    False if the Pade denominator is singular or the result is not finite.
+
+    Written in loops, without numpy's array expressions, which take numba seconds to compile."""
     n = a.shape[0]
     norm = 0.0
     for j in range(n):
@@ -91,18 +93,24 @@ def expm(a, out):
     squarings = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
     scale = 0.5 ** squarings
     b = _PADE13
-    a1 = a * scale
+    a1 = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            a1[i, j] = a[i, j] * scale
     a2 = np.empty((n, n))
     a4 = np.empty((n, n))
     a6 = np.empty((n, n))
-    work = np.empty((n, n))
     _matmul(a1, a1, a2)
     _matmul(a2, a2, a4)
     _matmul(a4, a2, a6)
     # U = a1 (a6 (b13 a6 + b11 a4 + b9 a2) + b7 a6 + b5 a4 + b3 a2 + b1 I)
     # V =     a6 (b12 a6 + b10 a4 + b8 a2) + b6 a6 + b4 a4 + b2 a2 + b0 I
-    inner_u = b[13] * a6 + b[11] * a4 + b[9] * a2
-    inner_v = b[12] * a6 + b[10] * a4 + b[8] * a2
+    inner_u = np.empty((n, n))
+    inner_v = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            inner_u[i, j] = b[13] * a6[i, j] + b[11] * a4[i, j] + b[9] * a2[i, j]
+            inner_v[i, j] = b[12] * a6[i, j] + b[10] * a4[i, j] + b[8] * a2[i, j]
     outer_u = np.empty((n, n))
     v = np.empty((n, n))
     _matmul(a6, inner_u, outer_u)
@@ -113,23 +121,27 @@ def expm(a, out):
             v[i, j] += b[6] * a6[i, j] + b[4] * a4[i, j] + b[2] * a2[i, j]
         outer_u[i, i] += b[1]
         v[i, i] += b[0]
-    u = np.empty((n, n))
+    u = inner_u  # free again
     _matmul(a1, outer_u, u)
     # exp(a1) = (V - U)^-1 (V + U), column by column
-    denominator = v - u
+    for i in range(n):
+        for j in range(n):
+            outer_u[i, j] = v[i, j] - u[i, j]
     piv = np.empty(n, dtype=np.int64)
-    if not lu_factor(denominator, piv):
+    if not lu_factor(outer_u, piv):
         return False
     column = np.empty(n)
     for j in range(n):
         for i in range(n):
             column[i] = v[i, j] + u[i, j]
-        lu_solve(denominator, piv, column)
+        lu_solve(outer_u, piv, column)
         for i in range(n):
             out[i, j] = column[i]
     for _ in range(squarings):
-        _matmul(out, out, work)
-        out[:, :] = work
+        _matmul(out, out, a1)
+        for i in range(n):
+            for j in range(n):
+                out[i, j] = a1[i, j]
     for i in range(n):
         for j in range(n):
             if not math.isfinite(out[i, j]):

@@ -92,19 +92,19 @@ def test_the_explicit_tolerance_is_the_one_that_matters_at_the_ringing_optimum()
 
 
 def test_a_bad_method_is_named_with_the_choices():
-    with pytest.raises(ValueError, match=r"solver.method must be one of rodas, auto, got 'dop'"):
+    with pytest.raises(ValueError, match=r"solver.method must be one of rodas, auto, expm, got 'dop'"):
         eha.SolverSettings(method="dop")
     with pytest.raises(ValueError, match=r"solver.explicit_rtol must be in \(0, 1\)"):
         eha.SolverSettings(explicit_rtol=0.0)
 
 
-def test_both_methods_run_interpreted_as_compiled():
+def test_every_method_runs_interpreted_as_compiled():
     # NUMBA_DISABLE_JIT=1 (debugging, and benchmarks/bench_simulator.py's plain-Python baseline)
-    # runs the kernels as Python: integrate_auto, a variant of integrate's function, too
+    # runs the kernels as Python: integrate_auto and integrate_expm, variants of integrate's function, too
     code = """
 import dataclasses, eha
 scenario = eha.Scenario(duration=0.05)
-for method in ("rodas", "auto"):
+for method in eha.scenario.METHODS:
     print(repr(eha.sse(dataclasses.replace(scenario, solver=eha.SolverSettings(method=method)), "csmc",
                        {gains!r})))
 """.format(gains=CSMC_OPTIMUM)
@@ -112,6 +112,6 @@ for method in ("rodas", "auto"):
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr
     scenario = eha.Scenario(duration=0.05)
-    compiled = [eha.sse(_auto(scenario) if method == "auto" else _rodas(scenario), "csmc", CSMC_OPTIMUM)
-                for method in ("rodas", "auto")]
+    compiled = [eha.sse(dataclasses.replace(scenario, solver=eha.SolverSettings(method=method)), "csmc", CSMC_OPTIMUM)
+                for method in eha.scenario.METHODS]
     assert [float(line) for line in proc.stdout.split()] == compiled

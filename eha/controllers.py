@@ -155,9 +155,9 @@ def setting_values(ctrl):
 
 @kernel(inline="always")
 def input_gain(x3, demand, p, floor):
-    """The input gain g of eq. (3) that a law divides its demand by, N/(cm^2 s V), for a valve flow of the sign of ``demand`` (a symmetric valve retracts
-    through Pa + x3), with Pa -+ x3 kept above ``floor``; and d(ln g)/dx3, cm^2/N (0 where
-    the floor holds)."""
+    """The input gain g of eq. (3) that a law divides its demand by, N/(cm^2 s V), for a
+    valve flow of the sign of ``demand`` (a symmetric valve retracts through Pa + x3), with
+    Pa -+ x3 kept above ``floor``; and d(ln g)/dx3, cm^2/N (0 where the floor holds)."""
     drop = pressure_drop(x3, demand, p)
     g = (p[6] / p[5]) * p[7] * math.sqrt(max(drop, floor) / 2.0)
     if drop <= floor:

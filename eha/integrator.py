@@ -21,7 +21,10 @@ steps (third order, matching the embedded error estimate), so the step size is n
 
 ``integrate_auto`` (``solver.method: auto``) is the same loop that may take Dormand and
 Prince's explicit DOP853 steps (eha/dop853.py) where S is outside the boundary layer, with its
-dense output at the samples; see :func:`integrate`.
+dense output at the samples; see :func:`integrate`. ``integrate_expm`` (``solver.method:
+expm``) is ``integrate_auto`` that hands over to exact steps on the sample grid wherever the
+loop is affine (eha/affine.py): its numerical steps aim at the next grid point once the state is
+within the affine stretch's margins, and take over again from the last grid point before a limit.
 """
 
 from __future__ import annotations
@@ -434,7 +437,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
         h_grid = sample_time / n_sub
         omega = ref[3]
         # one model per branch of sat(S/phi) (BELOW, INSIDE, ABOVE), built where first needed
-        models = np.empty((3, aff.N_AUGMENTED, aff.N_AUGMENTED))
+        model_work = np.empty((aff.N_AUGMENTED, aff.N_AUGMENTED))
         propagators = np.empty((3, aff.N_AUGMENTED, aff.N_AUGMENTED))
         observations = np.empty((3, aff.N_ROWS, aff.N_AUGMENTED))
         valve_forms = np.empty((3, 4))
@@ -691,18 +694,18 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 # on the grid point the steps aimed at (or on a breakpoint there)
                 target = -1
                 branch = branch_of(S, phi)
-                if not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm):
-                    if built[branch + 1] == 0:
-                        ok = aff.affine_model(y, r, r1, r2, r3, F, omega, gains, ctrl, pm, p, u_max, branch,
-                                              h_grid, models[branch + 1], observations[branch + 1],
-                                              valve_forms[branch + 1], propagators[branch + 1])
-                        built[branch + 1] = 1 if ok else -1
-                if not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm) and built[branch + 1] == 1:
+                model = branch + 1  # BELOW, INSIDE, ABOVE: 0, 1, 2
+                entering = not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm)
+                if entering and built[model] == 0:
+                    ok = aff.affine_model(y, r, r1, r2, r3, F, omega, gains, ctrl, pm, p, u_max, branch, h_grid,
+                                          model_work, observations[model], valve_forms[model], propagators[model])
+                    built[model] = 1 if ok else -1
+                if entering and built[model] == 1:
                     aff.augmented_state(y, r, r1, r2, r3, F, omega, Y)
                     grid, next_sample, sse, segment, exact_steps, outcome = aff.affine_phase(
-                        Y, propagators[branch + 1], observations[branch + 1], valve_forms[branch + 1],
-                        int(round(t / h_grid)), n_sub, h_grid, next_sample, n_samples, r_samples, samples_out, sse,
-                        breakpoints, segment, ref, base_load, lp, omega, phi, u_max, branch, pm, position_limit)
+                        Y, propagators[model], observations[model], valve_forms[model], int(round(t / h_grid)), n_sub,
+                        h_grid, next_sample, n_samples, r_samples, samples_out, sse, breakpoints, segment, ref,
+                        base_load, lp, omega, phi, u_max, branch, pm, position_limit)
                     n_steps += exact_steps
                     if outcome == aff.DIVERGED:
                         return math.inf, DIVERGED, n_steps

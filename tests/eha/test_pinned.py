@@ -1,8 +1,8 @@
 """The integrator's step sequence is part of a version: stored jobs are reused by config hash
 and package version, so a change of the steps (not of their speed) must bump ``eha.__version__``.
 
-The values below are the SSEs and step counts of eha 0.3.0 at seeded random gains, for both
-solver methods (0.3.0 made ``auto`` the default and takes the LU's reciprocal pivots); a rewrite
+The values below are the SSEs and step counts of eha 0.3.0 at seeded random gains, for every
+solver method (0.3.0 made ``auto`` the default and takes the LU's reciprocal pivots); a rewrite
 that keeps the arithmetic (the RODAS stages as a loop, one site per right-hand side) keeps
 them to the last digits. The tolerance is far below a solver-tolerance effect (1e-6 and up)
 and above last-bit differences between maths libraries.
@@ -40,6 +40,11 @@ PINNED = [
               [2347.2508565337853, 91131.57669483163, 1268837.6396961324, 14529.072868878236], [1453, 1256, 4197, 1507]),
     ('csmc', False, 'rodas', CSMC_GAINS,
               [2347.250781212587, 91131.56890982622, 1268838.1157296612, 14529.222484626433], [1358, 1316, 4195, 1432]),
+    # expm, added under 0.3.0 (no stored job ran it before): auto with exact steps
+    ('msmc', False, 'expm', MSMC_GAINS,
+              [74.49212411303354, 169.1255905949697, 138.732243891325, 317.57545658473225], [8624, 8430, 8374, 8991]),
+    ('csmc', False, 'expm', CSMC_GAINS,
+              [2347.2507403296972, 91131.35174933865, 1268838.3852277219, 14529.07948565578], [8297, 8586, 11189, 8655]),
     ('csmc', True, 'auto', CSMC_GAINS[:2],
               [2348.3171035930836, 92176.606586501], [10014, 10060]),
 ]

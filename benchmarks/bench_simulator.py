@@ -24,8 +24,9 @@ an undamped 50 Hz oscillator that the square wave's edges keep ringing for the w
 method has to resolve it, and a run costs about six times a random gain set's.
 
 It also reports the first-call time of a fresh subprocess (numba cache=True, so nothing is
-recompiled once the cache is warm). Run: ``python benchmarks/bench_simulator.py [--method auto]``
-(``--method auto``: ours with ``solver.method: auto``, DOP853 where the loop is not stiff).
+recompiled once the cache is warm). Run: ``python benchmarks/bench_simulator.py [--method M]``
+(ours with ``solver.method: M``: ``auto``, the default, DOP853 where the loop is not stiff;
+``rodas``; ``expm``, ``auto`` with exact steps where the loop is affine).
 """
 
 from __future__ import annotations

@@ -103,7 +103,7 @@ def test_the_configs_solver_defaults_are_the_simulators():
 
 
 def test_a_bad_solver_method_is_named_with_its_choices():
-    with pytest.raises(sweep.PlanError, match=r"solver.method must be one of rodas, auto, got 'dop853'"):
+    with pytest.raises(sweep.PlanError, match=r"solver.method must be one of rodas, auto, expm, got 'dop853'"):
         sweep.plan("run", ["solver.method=dop853"])
 
 

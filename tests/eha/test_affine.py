@@ -174,3 +174,20 @@ def test_the_exact_steps_stop_before_the_valve_saturates_again():
 ])
 def test_a_margin_stays_positive_by_its_cubic(m0, m1, d0, d1, stays):
     assert affine._stays_positive(m0, m1, d0, d1, 1e-3) == stays
+
+
+@pytest.mark.parametrize("controller", [
+    eha.MSMC(disturbance_feedforward=False),  # the load is then a mismatch the loop carries
+    eha.MSMC(load_estimate_factor=0.5),
+    eha.CSMC(disturbance_feedforward=True),
+    eha.CSMC(phi=10.0),
+    eha.MSMC(phi=0.1),
+], ids=["msmc-no-feedforward", "msmc-half-estimate", "csmc-feedforward", "csmc-phi10", "msmc-phi0.1"])
+def test_exact_steps_for_the_controllers_settings(controller):
+    scenario = _method(eha.Scenario(), "expm")
+    b = controller.bounds_array()
+    gains = b[:, 0] + np.random.default_rng(7).random((3, 4)) * (b[:, 1] - b[:, 0])
+    result = eha.sse_batch(scenario, controller, gains)
+    for g, value in zip(gains, result.sse):
+        reference, _ = lsoda_sse(scenario, controller, g)
+        assert value == pytest.approx(reference, rel=5e-4)

@@ -44,7 +44,7 @@ N_ROWS = 5
 AFFINE_STEP = 1e-3
 # An exact step is taken only while the cubic through its ends' values and slopes stays this
 # far from every limit: |u_d| below (1 - VALVE_SLACK) u_max, S LAYER_SLACK phi off the layer's
-# edges, Pa -+ x3 above PRESSURE_SLACK Pa (so, above the law's floor), each by VARIATION_SLACK
+# edges, Pa -+ x3 above PRESSURE_SLACK Pa (and twice the law's floor), each by VARIATION_SLACK
 # of the step's variation too: the cubic's own error is a small fraction of it for any mode
 # slower than 1/AFFINE_STEP.
 VALVE_SLACK, LAYER_SLACK, PRESSURE_SLACK, VARIATION_SLACK = 1e-3, 1e-3, 1e-2, 2e-2
@@ -93,10 +93,17 @@ _FAR = 1e300
 
 
 @kernel(inline="always")
-def _margins(S, dS, D, dD, x3, dx3, valve_form, phi, u_max, layer, pm):
+def _pressure_reserve(pm, floor):
+    """The largest |x3| of an exact step, N/cm^2: Pa less PRESSURE_SLACK of it, or twice the
+    law's floor of Pa -+ x3 if that is more (below the floor the square roots do not cancel)."""
+    return pm[8] - max(PRESSURE_SLACK * pm[8], 2.0 * floor)
+
+
+@kernel(inline="always")
+def _margins(S, dS, D, dD, x3, dx3, valve_form, phi, u_max, layer, pm, floor):
     """The distances to the limits of the affine loop (> 0 within them) and their rates:
     S to its branch's edges (two inside the layer), the valve's U^2 g^2 - D^2 with g^2 affine
-    in x3 (``valve_form``: for D >= 0 and D < 0), and Pa -+ x3 to the pressure slack."""
+    in x3 (``valve_form``: for D >= 0 and D < 0), and Pa -+ x3 to its reserve."""
     if layer == ABOVE:
         layer_a, rate_a, layer_b, rate_b = S - phi * (1.0 + LAYER_SLACK), dS, _FAR, 0.0
     elif layer == BELOW:
@@ -111,7 +118,7 @@ def _margins(S, dS, D, dD, x3, dx3, valve_form, phi, u_max, layer, pm):
         side = 2 if (symmetric and D < 0.0) else 0
         valve = U2 * (valve_form[side] + valve_form[side + 1] * x3) - D * D
         valve_rate = U2 * valve_form[side + 1] * dx3 - 2.0 * D * dD
-    reserve = pm[8] * (1.0 - PRESSURE_SLACK)
+    reserve = _pressure_reserve(pm, floor)
     pressure_b, pressure_rate_b = (reserve + x3, dx3) if symmetric else (_FAR, 0.0)
     return layer_a, rate_a, layer_b, rate_b, valve, valve_rate, reserve - x3, -dx3, pressure_b, pressure_rate_b
 
@@ -129,7 +136,7 @@ def _margins_stay_positive(m0, m1, h):
 
 
 @kernel(inline="always")
-def in_affine_regime(S, u_demand, x3, phi, u_max, pm):
+def in_affine_regime(S, u_demand, x3, phi, u_max, pm, floor):
     """Whether a state with sliding variable S, valve demand u_demand (V) and load pressure x3
     (N/cm^2) is where the loop is affine, with the slacks of an exact step."""
     layer = branch_of(S, phi)
@@ -139,7 +146,7 @@ def in_affine_regime(S, u_demand, x3, phi, u_max, pm):
         layer_ok = S < -phi * (1.0 + LAYER_SLACK)
     else:
         layer_ok = abs(S) < phi * (1.0 - LAYER_SLACK)
-    reserve = pm[8] * (1.0 - PRESSURE_SLACK)
+    reserve = _pressure_reserve(pm, floor)
     pressure_ok = x3 < reserve and (pm[9] == 0.0 or x3 > -reserve)
     return layer_ok and abs(u_demand) < u_max * (1.0 - VALVE_SLACK) and pressure_ok
 
@@ -269,7 +276,7 @@ def _drives(propagator, rows, Y, drive, observed_drive):
 
 
 @kernel(inline="always")
-def _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm):
+def _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm, floor):
     """:func:`_margins` at the augmented state Y."""
     S, dS, D, dD, dx3 = (observed_drive[S_ROW], observed_drive[DS_ROW], observed_drive[D_ROW],
                          observed_drive[DD_ROW], observed_drive[DX3_ROW])
@@ -279,12 +286,12 @@ def _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm
         D += rows[D_ROW, j] * Y[j]
         dD += rows[DD_ROW, j] * Y[j]
         dx3 += rows[DX3_ROW, j] * Y[j]
-    return _margins(S, dS, D, dD, Y[X3], dx3, valve_form, phi, u_max, layer, pm)
+    return _margins(S, dS, D, dD, Y[X3], dx3, valve_form, phi, u_max, layer, pm, floor)
 
 
 @kernel
 def affine_phase(Y, propagator, rows, valve_form, grid, n_sub, h, next_sample, n_samples, r_samples, samples_out,
-                 sse, breakpoints, segment, ref, base_load, lp, w, phi, u_max, layer, pm, position_limit):
+                 sse, breakpoints, segment, ref, base_load, lp, w, phi, u_max, layer, pm, floor, position_limit):
     """Exact steps of length ``h`` from the grid point ``grid`` (t = grid h, Y there) while the
     loop stays affine on branch ``layer``, scoring the samples (every ``n_sub``-th point).
 
@@ -301,7 +308,7 @@ def affine_phase(Y, propagator, rows, valve_form, grid, n_sub, h, next_sample, n
     drive = np.empty(LEVEL)
     observed_drive = np.empty(N_ROWS)
     _drives(propagator, rows, Y, drive, observed_drive)
-    m0 = _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm)
+    m0 = _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm, floor)
     steps = 0
     to_sample = n_sub - grid % n_sub  # grid steps to the next sample
     if not _margins_positive(m0):
@@ -321,7 +328,7 @@ def affine_phase(Y, propagator, rows, valve_form, grid, n_sub, h, next_sample, n
             Y_new[i] = acc
         for i in range(LEVEL, N_AUGMENTED):
             Y_new[i] = Y[i]
-        m1 = _observed_margins(Y_new, rows, observed_drive, valve_form, phi, u_max, layer, pm)
+        m1 = _observed_margins(Y_new, rows, observed_drive, valve_form, phi, u_max, layer, pm, floor)
         if not _margins_stay_positive(m0, m1, h):
             return grid, next_sample, sse, segment, steps, LEFT
         for i in range(N_AUGMENTED):
@@ -350,6 +357,6 @@ def affine_phase(Y, propagator, rows, valve_form, grid, n_sub, h, next_sample, n
             Y[LEVEL] = _level(r, r1, r2, r3, w)
             Y[LOAD] = load
             _drives(propagator, rows, Y, drive, observed_drive)
-            m0 = _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm)
+            m0 = _observed_margins(Y, rows, observed_drive, valve_form, phi, u_max, layer, pm, floor)
             if not _margins_positive(m0):
                 return grid, next_sample, sse, segment, steps, LEFT

@@ -695,7 +695,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 target = -1
                 branch = branch_of(S, phi)
                 model = branch + 1  # BELOW, INSIDE, ABOVE: 0, 1, 2
-                entering = not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm)
+                entering = not pending and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm, ctrl[3])
                 if entering and built[model] == 0:
                     ok = aff.affine_model(y, r, r1, r2, r3, F, omega, gains, ctrl, pm, p, u_max, branch, h_grid,
                                           model_work, observations[model], valve_forms[model], propagators[model])
@@ -705,7 +705,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                     grid, next_sample, sse, segment, exact_steps, outcome = aff.affine_phase(
                         Y, propagators[model], observations[model], valve_forms[model], int(round(t / h_grid)), n_sub,
                         h_grid, next_sample, n_samples, r_samples, samples_out, sse, breakpoints, segment, ref,
-                        base_load, lp, omega, phi, u_max, branch, pm, position_limit)
+                        base_load, lp, omega, phi, u_max, branch, pm, ctrl[3], position_limit)
                     n_steps += exact_steps
                     if outcome == aff.DIVERGED:
                         return math.inf, DIVERGED, n_steps
@@ -724,7 +724,7 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 else:
                     hold = min(2 * hold, AFFINE_HOLD_MAX)
                 hold_until = t + hold * h_grid
-            elif target < 0 and not pending and t >= hold_until and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm):
+            elif target < 0 and not pending and t >= hold_until and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm, ctrl[3]):
                 target = int(math.floor(t / h_grid + 1e-9)) + 1
 
     if not math.isfinite(sse):

@@ -191,3 +191,15 @@ def test_exact_steps_for_the_controllers_settings(controller):
     for g, value in zip(gains, result.sse):
         reference, _ = lsoda_sse(scenario, controller, g)
         assert value == pytest.approx(reference, rel=5e-4)
+
+
+def test_no_exact_steps_where_the_law_floors_its_square_root():
+    # a floor of Pa - x3 above the load pressure's reach: the law's input gain is then not the
+    # valve's, so nothing is affine, and expm takes auto's steps
+    controller = eha.CSMC(pressure_floor=1500.0)
+    gains = np.array([CSMC_OPTIMUM, (1e4, 500.0, 1e5, 500.0)])
+    scenario = eha.Scenario()
+    auto = eha.sse_batch(_method(scenario, "auto"), controller, gains)
+    exact = eha.sse_batch(_method(scenario, "expm"), controller, gains)
+    np.testing.assert_array_equal(exact.sse, auto.sse)
+    np.testing.assert_array_equal(exact.n_steps, auto.n_steps)

@@ -188,7 +188,6 @@ def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h,
     base[4], base[5], base[6], base[7], base[8] = r, r1, r2, r3, load
     point = np.empty(9)
     out = np.empty(4)
-    f_base = np.empty(4)
     gradients = np.empty((6, 9))  # x1', x2', x3', z', S, D = u_d g
     values = np.empty(6)
     for j in range(-1, 9):
@@ -201,12 +200,11 @@ def affine_model(y, r, r1, r2, r3, load, w, gains, ctrl, pm, p, u_max, layer, h,
         g, _ = input_gain(point[2], u_d, pm, ctrl[3])
         if j < 0:
             for i in range(4):
-                f_base[i] = out[i]
                 values[i] = out[i]
             values[4], values[5] = S, u_d * g
         else:
             for i in range(4):
-                gradients[i, j] = out[i] - f_base[i]
+                gradients[i, j] = out[i] - values[i]
             gradients[4, j] = S - values[4]
             gradients[5, j] = u_d * g - values[5]
     for i in range(N_AUGMENTED):

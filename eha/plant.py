@@ -127,7 +127,7 @@ def plant_derivatives(x1, x2, x3, u, load, p):
 
     Returns ``(x1', x2', x3')`` in cm/s, cm/s^2 and N/(cm^2 s).
     """
-    m, s, f, k, kl, kc, c, kv, Pa = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], p[8]
+    m, s, f, k, kl, kc, c, kv = p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]
     drop = pressure_drop(x3, u, p)
     dx1 = x2  # (1)
     dx2 = (-k * x1 - f * x2 + s * x3 - load) / m  # (2)

@@ -111,16 +111,18 @@ def test_exact_steps_at_the_ringing_optimum_are_closer_to_the_converged_solution
     assert abs(exact.sse[0] / reference - 1) < 3e-5 < abs(auto.sse[0] / reference - 1)
 
 
-@pytest.mark.parametrize("change", [
-    {"reference": eha.Sine()},
-    {"load": eha.LoadProfile(kind="sine", amplitude=2000.0)},
-    {"model_plant": eha.PlantParams(Pa=2000.0)},  # the law's square root is not the plant's
-])
-def test_where_the_loop_is_not_affine_expm_is_auto(change):
+@pytest.mark.parametrize("change, controller", [
+    ({"reference": eha.Sine()}, eha.CSMC()),
+    ({"load": eha.LoadProfile(kind="sine", amplitude=2000.0)}, eha.CSMC()),
+    ({"model_plant": eha.PlantParams(Pa=2000.0)}, eha.CSMC()),  # the law's square root is not the plant's
+    # a floor of Pa - x3 above the load pressure's reach: the law's input gain is then not the valve's
+    ({}, eha.CSMC(pressure_floor=1500.0)),
+], ids=["sine-reference", "sine-load", "model-Pa", "pressure-floor"])
+def test_where_the_loop_is_not_affine_expm_is_auto(change, controller):
     scenario = eha.Scenario(**change)
     gains = np.array([CSMC_OPTIMUM, (1e4, 500.0, 1e5, 500.0)])
-    auto = eha.sse_batch(_method(scenario, "auto"), "csmc", gains)
-    exact = eha.sse_batch(_method(scenario, "expm"), "csmc", gains)
+    auto = eha.sse_batch(_method(scenario, "auto"), controller, gains)
+    exact = eha.sse_batch(_method(scenario, "expm"), controller, gains)
     np.testing.assert_array_equal(exact.sse, auto.sse)
     np.testing.assert_array_equal(exact.n_steps, auto.n_steps)
 
@@ -192,14 +194,3 @@ def test_exact_steps_for_the_controllers_settings(controller):
         reference, _ = lsoda_sse(scenario, controller, g)
         assert value == pytest.approx(reference, rel=5e-4)
 
-
-def test_no_exact_steps_where_the_law_floors_its_square_root():
-    # a floor of Pa - x3 above the load pressure's reach: the law's input gain is then not the
-    # valve's, so nothing is affine, and expm takes auto's steps
-    controller = eha.CSMC(pressure_floor=1500.0)
-    gains = np.array([CSMC_OPTIMUM, (1e4, 500.0, 1e5, 500.0)])
-    scenario = eha.Scenario()
-    auto = eha.sse_batch(_method(scenario, "auto"), controller, gains)
-    exact = eha.sse_batch(_method(scenario, "expm"), controller, gains)
-    np.testing.assert_array_equal(exact.sse, auto.sse)
-    np.testing.assert_array_equal(exact.n_steps, auto.n_steps)

@@ -232,12 +232,20 @@ here = [len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.
 launch.wait_for_kernels()
 
 
-def probe():
+def probe(meeting):
+    # each probe waits until both workers hold one, so the compiler answers one of them
+    import time
     from eha import simulator
+    open(os.path.join(meeting, str(os.getpid())), "w").close()
+    deadline = time.monotonic() + 120
+    while len(os.listdir(meeting)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
     return os.getpid(), len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)
 
 
-probes = [] if {killed} else [launch._started.submit(probe).result() for _ in range(12)]
+os.mkdir("meeting")
+futures = [] if {killed} else [launch._started.submit(probe, os.path.abspath("meeting")) for _ in range(2)]
+probes = [future.result() for future in futures]
 print(json.dumps([compiler, sorted(launch._started._processes), here, probes, launch._kernels is None,
                   [len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)]]))
 """
@@ -255,9 +263,8 @@ def test_an_early_worker_compiles_the_kernels_before_the_first_job(tmp_path):
     # the launching process goes on starting the launch meanwhile, and compiles nothing itself
     compiler, started, here, probes, done, after = _early_kernels(tmp_path, killed=False)
     assert compiler in started and here == [0, 0] and done and after == [0, 0]
-    assert {pid for pid, *_ in probes} <= set(started)
+    assert {pid for pid, *_ in probes} == set(started)
     assert all(signatures == [1, 1] for pid, *signatures in probes if pid == compiler)
-    assert any(pid == compiler for pid, *_ in probes)
 
 
 def test_the_launching_process_compiles_the_kernels_if_the_workers_pool_broke(tmp_path):

@@ -28,11 +28,10 @@ _COMPILE = """
 import hashlib, re, time
 started = time.perf_counter()
 from eha import SolverSettings
-from eha.simulator import compile_kernels
-from eha.integrator import integrate, integrate_auto
+from eha.simulator import _INTEGRATORS, compile_kernels
 compile_kernels()  # those of the default solver.method
 seconds = time.perf_counter() - started
-(asm,) = (integrate_auto if SolverSettings.method == "auto" else integrate).inspect_asm().values()
+(asm,) = _INTEGRATORS[SolverSettings.method].inspect_asm().values()
 asm = re.sub(r"B[0-9]+v[0-9]+B", "BvB", asm)  # the mangled names' counter of function identities
 print(seconds, hashlib.sha256(asm.encode()).hexdigest())
 """

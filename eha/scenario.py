@@ -40,13 +40,14 @@ class SolverSettings:
         steps than 1e-5 and keeps poorly damped runs within 0.02 % of a converged solution
         (0.13 % at 1e-5).
     method : str
-        ``"auto"`` (default since 0.3.0): where S is outside the boundary layer (the reaching
-        law's stiffness gone), DOP853 steps wherever they come out at least twice as long as
-        RODAS's; RODAS steps elsewhere (:data:`eha.integrator.integrate_auto`). ``"rodas"``:
-        every step is a RODAS step (the default of 0.2.0). ``"expm"``: ``"auto"``, and exact
-        steps of the matrix exponential on the sample grid wherever the loop is affine (the
-        valve off its limits, S on one branch of sat(S/phi), the law's square root the plant's;
-        :mod:`eha.affine`), 5x faster than ``"auto"`` at the CSMC's ringing optimum.
+        ``"expm"`` (default since 0.4.0): ``"auto"``, and exact steps of the matrix
+        exponential on the sample grid wherever the loop is affine (the valve off its limits,
+        S on one branch of sat(S/phi), the law's square root the plant's; :mod:`eha.affine`),
+        5x faster than ``"auto"`` at the CSMC's ringing optimum. ``"auto"`` (the default of
+        0.3.0): where S is outside the boundary layer (the reaching law's stiffness gone),
+        DOP853 steps wherever they come out at least twice as long as RODAS's; RODAS steps
+        elsewhere (:data:`eha.integrator.integrate_auto`). ``"rodas"``: every step is a RODAS
+        step (the default of 0.2.0).
     explicit_rtol : float
         Relative tolerance of the DOP853 steps under ``"auto"`` and ``"expm"`` (absolute ones:
         ``atol``).
@@ -62,7 +63,7 @@ class SolverSettings:
     max_steps: int = 200_000
     position_limit: float = 1e3
     sampled_rtol: float = 1e-6
-    method: str = "auto"
+    method: str = "expm"
     explicit_rtol: float = 1e-6
 
     def __post_init__(self) -> None:

@@ -124,7 +124,7 @@ class SolverConf:
     h_max: float = 0.05
     max_steps: int = 200_000
     sampled_rtol: float = 1e-6  # between the samples of a digital controller
-    method: str = "auto"  # auto (DOP853 where S is outside the boundary layer) | rodas | expm (auto + exact steps)
+    method: str = "expm"  # expm (auto + exact steps where the loop is affine) | auto (DOP853 where S is outside the boundary layer) | rodas
     explicit_rtol: float = 1e-6  # of the DOP853 steps under methods auto and expm
 
 
@@ -409,10 +409,10 @@ def stressed(scenario: eha.Scenario, controller: eha.SlidingModeController, stre
 
 
 # Keys added after results were first published, with the value that reproduced them when they
-# came (solver.method: its default, auto since 0.3.0, whose version changed every hash): at that
+# came (solver.method: its default, expm since 0.4.0, whose version changed every hash): at that
 # value a key is left out of the hash, so adding a key keeps existing results' hashes.
 _NEUTRAL = {("controller", "sample_time"): None, ("controller", "load_estimate_factor"): 1.0,
-            ("solver", "sampled_rtol"): 1e-6, ("solver", "method"): "auto", ("solver", "explicit_rtol"): 1e-6,
+            ("solver", "sampled_rtol"): 1e-6, ("solver", "method"): "expm", ("solver", "explicit_rtol"): 1e-6,
             ("plant", "valve_flow"): "paper"}
 
 

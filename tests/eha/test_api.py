@@ -93,7 +93,7 @@ def test_bad_arguments_raise_a_value_error_naming_them(call, words):
 
 def test_a_new_process_reuses_the_compiled_kernels():
     code = (
-        "import eha; from eha.simulator import _sse_batch_auto as c, _sse_batch_sampled as s; "
+        "import eha; from eha.simulator import _sse_batch_expm as c, _sse_batch_sampled as s; "
         "eha.sse(eha.Scenario(duration=0.1), 'msmc', [1.0, 1.0, 1.0, 1.0]); "
         "eha.sse(eha.Scenario(duration=0.1), eha.MSMC(sample_time=1e-3), [1.0, 1.0, 1.0, 1.0]); "
         "print(sum(sum(k.stats.cache_hits.values()) for k in (c, s)), "

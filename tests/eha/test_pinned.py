@@ -1,8 +1,9 @@
 """The integrator's step sequence is part of a version: stored jobs are reused by config hash
 and package version, so a change of the steps (not of their speed) must bump ``eha.__version__``.
 
-The values below are the SSEs and step counts of eha 0.3.0 at seeded random gains, for every
-solver method (0.3.0 made ``auto`` the default and takes the LU's reciprocal pivots); a rewrite
+The values below are the SSEs and step counts of eha 0.4.0 at seeded random gains, for every
+solver method (0.3.0 made ``auto`` the default and takes the LU's reciprocal pivots, 0.4.0 made
+``expm`` the default with the same steps for each method); a rewrite
 that keeps the arithmetic (the RODAS stages as a loop, one site per right-hand side) keeps
 them to the last digits. The tolerance is far below a solver-tolerance effect (1e-6 and up)
 and above last-bit differences between maths libraries.
@@ -17,7 +18,7 @@ import pytest
 
 import eha
 
-PINNED_VERSION = "0.3.0"
+PINNED_VERSION = "0.4.0"
 #: seeded gain sets (c1, c2, Q, K)
 MSMC_GAINS = [[625.095466604667, 8972.138009695755, 77568.56902451935, 225.20718999059187],
               [300.16628491122543, 8735.534453962618, 526.5304565574725, 821.2284183827662],

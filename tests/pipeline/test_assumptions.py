@@ -24,9 +24,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "eha"))
 from reference_solution import sampled_reference_sse  # noqa: E402
 
 TINY = ["particles=2", "iterations=1", "duration=0.5", "validation.n_plants=3"]
-#: config_hash of the default job of eha 0.3.0 (0.2.0's, before the assumption axes existed, was
-#: 06791deb...; the version is part of every hash): a later axis must leave it as it is
-DEFAULT_HASH_0_3_0 = "ea302780b7fff09a637153a3d6e29240f178a498dec3195df2ea2bafda5da9a0"
+#: config_hash of the default job of eha 0.4.0 (0.2.0's, before the assumption axes existed, was
+#: 06791deb..., 0.3.0's ea302780...; the version is part of every hash): a later axis must leave
+#: it as it is
+DEFAULT_HASH = "5046b24f25462d9b18d057e34698c248cc924015f6b39d8fb7329130f1446641"
 
 
 def _hash(overrides: list[str]) -> str:
@@ -36,13 +37,13 @@ def _hash(overrides: list[str]) -> str:
 
 
 def test_paper_literal_jobs_keep_their_hash():
-    assert eha.__version__ == "0.3.0"  # a new version changes every hash on purpose
-    assert _hash([]) == DEFAULT_HASH_0_3_0
+    assert eha.__version__ == "0.4.0"  # a new version changes every hash on purpose
+    assert _hash([]) == DEFAULT_HASH
     explicit = ["objective=nominal", "ensemble.n_plants=3", "controller.load_estimate_factor=1.0",
                 "load.kind=constant", "load.step=100", "validation.n_plants=5", "cvar_level=0.5"]
-    assert _hash(explicit) == DEFAULT_HASH_0_3_0
+    assert _hash(explicit) == DEFAULT_HASH
     assert len({_hash(["objective=mean"]), _hash(["objective=cvar"]), _hash(["objective=cvar", "cvar_level=0.5"]),
-                _hash(["controller.sample_time=0.001"]), _hash(["load.kind=step"]), DEFAULT_HASH_0_3_0}) == 6
+                _hash(["controller.sample_time=0.001"]), _hash(["load.kind=step"]), DEFAULT_HASH}) == 6
 
 
 @pytest.mark.parametrize("controller, gains", [("msmc", "[300,3000,200,100]"), ("csmc", "[300000,1000,100,300]")])

@@ -86,15 +86,15 @@ def test_config_hash_depends_on_results_not_bookkeeping():
     assert config_hash(_cfg("algo.options.alpha=3")) != base
     # A preset that sets particles/iterations hashes like the explicit keys.
     assert config_hash(_cfg("budget=i5_t10")) == config_hash(_cfg("particles=5", "iterations=10"))
-    # solver.method's default is left out of the hash, its other choice is not
-    assert config_hash(_cfg("solver.method=auto")) == base
-    rodas = config_hash(_cfg("solver.method=rodas"))
-    assert rodas != base and config_hash(_cfg("solver.explicit_rtol=1e-7")) not in (base, rodas)
+    # solver.method's default is left out of the hash, its other choices are not
+    assert config_hash(_cfg("solver.method=expm")) == base
+    auto, rodas = config_hash(_cfg("solver.method=auto")), config_hash(_cfg("solver.method=rodas"))
+    assert len({base, auto, rodas, config_hash(_cfg("solver.explicit_rtol=1e-7"))}) == 4
 
 
 def test_the_configs_solver_defaults_are_the_simulators():
     # the schema's defaults are written out beside eha's: a job run from the command line must
-    # integrate as eha.simulate does by default (0.3.0 changed solver.method in both places)
+    # integrate as eha.simulate does by default (0.3.0 and 0.4.0 changed solver.method in both places)
     ours = {f.name: f.default if f.default is not dataclasses.MISSING else f.default_factory()
             for f in dataclasses.fields(SolverConf)}
     theirs = dataclasses.asdict(eha.SolverSettings())
@@ -175,8 +175,8 @@ def test_progress_and_summary_count_only_this_configs_results(tmp_path):
 
 #: config_hash of ``algo=pso`` (otherwise the default job): adding algo choices must change no
 #: existing hash. 0.2.0's, computed on the code before the baselines (de, cmaes, random) were
-#: added, was ff67024d...; this is 0.3.0's (the version is part of every hash).
-PSO_HASH_BEFORE_BASELINES = "23a06091b1c7ecd93e1e26c3931cb9b5d1c3e55f351c46f03d30cd161355ed7d"
+#: added, was ff67024d..., 0.3.0's 23a06091...; this is 0.4.0's (the version is part of every hash).
+PSO_HASH_BEFORE_BASELINES = "b48949085b2419ee934ed671e880ff05fd15d074b084e0f3061c211a3257c535"
 
 
 def test_adding_the_baselines_changes_no_existing_hash():
@@ -208,11 +208,11 @@ def test_baseline_algos_compose_validate_and_hash_apart():
 def test_a_conflict_names_a_left_out_default_by_its_value():
     from pipeline.sweep import config_difference
 
-    default = {"solver": {"rtol": 1e-5}, "seed": 0}  # solver.method left out: auto
+    default = {"solver": {"rtol": 1e-5}, "seed": 0}  # solver.method left out: expm
     rodas = {"solver": {"rtol": 1e-5, "method": "rodas"}, "seed": 0, "objective": "cvar"}
     assert config_difference(default, rodas) == [
         "objective: 'nominal' (default) there, 'cvar' here",
-        "solver.method: 'auto' (default) there, 'rodas' here"]
+        "solver.method: 'expm' (default) there, 'rodas' here"]
     assert config_difference({"seed": 0}, {"seed": 1, "extra": 2}) == [
         "extra: (unset) there, 2 here", "seed: 0 there, 1 here"]
     assert config_difference({"duration": 1}, {"duration": 1.0}) == []

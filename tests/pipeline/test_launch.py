@@ -89,7 +89,7 @@ sampled = sweep.plan("run", ["-m", "seed=0,1", "controller.sample_time=0.001", "
 rodas = sweep.plan("run", ["-m", "seed=0,1", "solver.method=rodas", "name=rodas"])
 launch.compile_kernels(dataclasses.replace(default, jobs=default.jobs + sampled.jobs))
 from pipeline import recording
-kernels = [simulator._sse_batch_auto, simulator._sse_batch_sampled, simulator.integrate_auto,
+kernels = [simulator._sse_batch_expm, simulator._sse_batch_sampled, simulator.integrate_expm,
            simulator.integrate_sampled, simulator._controls_at_samples, recording._thin_run]
 rodas_kernels = [simulator._sse_batch_continuous, simulator.integrate]
 print(json.dumps([len(k.signatures) for k in kernels + rodas_kernels]))
@@ -228,7 +228,7 @@ plan = sweep.plan("run", ["-m", "seed=0,1", "name=early"], on_launcher=launch.st
 launch.compile_kernels(plan)
 {kill}
 compiler = None if {killed} else launch._kernels[0].result()  # the pid of the worker that compiled them
-here = [len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)]
+here = [len(simulator._sse_batch_expm.signatures), len(simulator.integrate_expm.signatures)]
 launch.wait_for_kernels()
 
 
@@ -240,14 +240,14 @@ def probe(meeting):
     deadline = time.monotonic() + 120
     while len(os.listdir(meeting)) < 2 and time.monotonic() < deadline:
         time.sleep(0.01)
-    return os.getpid(), len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)
+    return os.getpid(), len(simulator._sse_batch_expm.signatures), len(simulator.integrate_expm.signatures)
 
 
 os.mkdir("meeting")
 futures = [] if {killed} else [launch._started.submit(probe, os.path.abspath("meeting")) for _ in range(2)]
 probes = [future.result() for future in futures]
 print(json.dumps([compiler, sorted(launch._started._processes), here, probes, launch._kernels is None,
-                  [len(simulator._sse_batch_auto.signatures), len(simulator.integrate_auto.signatures)]]))
+                  [len(simulator._sse_batch_expm.signatures), len(simulator.integrate_expm.signatures)]]))
 """
 
 

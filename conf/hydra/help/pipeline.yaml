@@ -16,8 +16,8 @@ footer: |
   Per group: controller.bounds.c1=[0,1000] (also c2, Q, K), controller.disturbance_feedforward,
   controller.phi, algo.variant=paper|reference_code, algo.options.<name>=value, plant.u_max=null,
   reference.amplitude / period / omega, solver.rtol (integrator tolerance, default 1e-5),
-  solver.method=auto|rodas|expm (default auto: DOP853 where S is outside the boundary layer, 2x at the CSMC optimum;
-  expm: auto plus exact matrix-exponential steps wherever the valve is off its limits, 5x more there).
+  solver.method=expm|auto|rodas (default expm: auto plus exact matrix-exponential steps wherever the valve is off
+  its limits, 5x at the CSMC optimum; auto: DOP853 where S is outside the boundary layer, rodas: RODAS steps only).
   Sweeps: -m algo=pso,gsa,psogsa particles=5,15,25 seed=range(0,5); launcher:
   hydra/launcher=pipeline_joblib (default: joblib, 2 workers; hydra.launcher.n_jobs=N),
   hydra/launcher=basic (sequential), or on a cluster hydra/launcher=submitit_slurm

@@ -300,6 +300,10 @@ def affine_phase(Y, propagator, rows, valve_form, grid, n_sub, h, next_sample, n
         next breakpoint, the steps taken, and LEFT (a limit is near before the next point, or
         a breakpoint falls between two), FINISHED (all samples scored) or DIVERGED.
     """
+    if next_sample >= n_samples:
+        # the numerical steps scored the last sample on the grid point they aimed at: there is
+        # no sample left to step to (r_samples and samples_out end here)
+        return grid, next_sample, sse, segment, 0, FINISHED
     n_bp = breakpoints.shape[0]
     store = samples_out.shape[0] >= n_samples
     Y_new = np.empty(N_AUGMENTED)

@@ -8,6 +8,9 @@ closed loop's right-hand side, and where the exact steps are taken and where the
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -194,3 +197,28 @@ def test_exact_steps_for_the_controllers_settings(controller):
         reference, _ = lsoda_sse(scenario, controller, g)
         assert value == pytest.approx(reference, rel=5e-4)
 
+
+
+_LAST_SAMPLE = """
+import dataclasses, eha
+for name in ("csmc", "msmc"):
+    scenario = eha.Scenario(duration=2e-3, disturbance=0.0)  # affine from the start
+    gains = eha.make_controller(name).bounds_array().mean(axis=1)
+    trajectory = eha.simulate(scenario, name, gains)
+    print(repr(trajectory.sse), repr(eha.sse(scenario, name, gains)), trajectory.status)
+"""
+
+
+def test_no_exact_step_after_the_last_sample():
+    # the numerical steps that score the last sample on the grid point they aimed at left the
+    # exact phase one sample past the arrays' end (a heap corruption compiled, an IndexError
+    # interpreted): as Python, every index is checked
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    proc = subprocess.run([sys.executable, "-c", _LAST_SAMPLE], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    for line, name in zip(proc.stdout.splitlines(), ("csmc", "msmc"), strict=True):
+        simulated, scored, status = line.split()
+        assert status == "ok" and float(simulated) == float(scored)
+        gains = eha.make_controller(name).bounds_array().mean(axis=1)
+        auto = eha.Scenario(duration=2e-3, disturbance=0.0, solver=eha.SolverSettings(method="auto"))
+        assert float(simulated) == pytest.approx(eha.sse(auto, name, gains), rel=1e-3, abs=1e-12)  # both at rounding level

@@ -124,7 +124,7 @@ class SolverConf:
     h_max: float = 0.05
     max_steps: int = 200_000
     sampled_rtol: float = 1e-6  # between the samples of a digital controller
-    method: str = "expm"  # expm (auto + exact steps where the loop is affine) | auto (DOP853 where S is outside the boundary layer) | rodas
+    method: str = "expm"  # expm (auto + exact steps where the loop is affine) | auto (DOP853 off the layer) | rodas
     explicit_rtol: float = 1e-6  # of the DOP853 steps under methods auto and expm
 
 

@@ -221,4 +221,5 @@ def test_no_exact_step_after_the_last_sample():
         assert status == "ok" and float(simulated) == float(scored)
         gains = eha.make_controller(name).bounds_array().mean(axis=1)
         auto = eha.Scenario(duration=2e-3, disturbance=0.0, solver=eha.SolverSettings(method="auto"))
-        assert float(simulated) == pytest.approx(eha.sse(auto, name, gains), rel=1e-3, abs=1e-12)  # both at rounding level
+        # both at rounding level: the run is 2 ms long
+        assert float(simulated) == pytest.approx(eha.sse(auto, name, gains), rel=1e-3, abs=1e-12)

@@ -223,3 +223,14 @@ def test_no_exact_step_after_the_last_sample():
         auto = eha.Scenario(duration=2e-3, disturbance=0.0, solver=eha.SolverSettings(method="auto"))
         # both at rounding level: the run is 2 ms long
         assert float(simulated) == pytest.approx(eha.sse(auto, name, gains), rel=1e-3, abs=1e-12)
+
+
+def test_expm_is_the_default():
+    # since 0.4.0: a default scenario takes the exact steps, the same run as method expm's
+    assert eha.SolverSettings().method == "expm"
+    gains = np.array([[625.0, 8972.0, 77568.0, 225.0]])
+    runs = {method: eha.sse_batch(eha.Scenario(duration=1.0, solver=eha.SolverSettings(method=method)), "msmc", gains)
+            for method in ("expm", "auto")}
+    default = eha.sse_batch(eha.Scenario(duration=1.0), "msmc", gains)
+    assert default.sse[0] == runs["expm"].sse[0] and default.n_steps[0] == runs["expm"].n_steps[0]
+    assert default.n_steps[0] != runs["auto"].n_steps[0]

@@ -33,10 +33,6 @@ def _rodas(scenario: eha.Scenario) -> eha.Scenario:
     return dataclasses.replace(scenario, solver=dataclasses.replace(scenario.solver, method="rodas"))
 
 
-def test_auto_is_the_default():
-    assert eha.SolverSettings().method == "auto"
-
-
 @pytest.mark.parametrize("name", ["A", "B", "C", "E3", "E5", "D"])
 def test_tableau_is_scipys(name):
     np.testing.assert_array_equal(getattr(dop853, name), getattr(scipy_dop853, name))

@@ -198,7 +198,6 @@ def test_exact_steps_for_the_controllers_settings(controller):
         assert value == pytest.approx(reference, rel=5e-4)
 
 
-
 _LAST_SAMPLE = """
 import dataclasses, eha
 for name in ("csmc", "msmc"):

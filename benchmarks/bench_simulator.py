@@ -25,8 +25,8 @@ method has to resolve it, and a run costs about six times a random gain set's.
 
 It also reports the first-call time of a fresh subprocess (numba cache=True, so nothing is
 recompiled once the cache is warm). Run: ``python benchmarks/bench_simulator.py [--method M]``
-(ours with ``solver.method: M``: ``auto``, the default, DOP853 where the loop is not stiff;
-``rodas``; ``expm``, ``auto`` with exact steps where the loop is affine).
+(ours with ``solver.method: M``: ``expm``, the default, ``auto`` with exact steps where the
+loop is affine; ``auto``, DOP853 where the loop is not stiff; ``rodas``).
 """
 
 from __future__ import annotations
@@ -149,7 +149,7 @@ def main() -> None:
     parser.add_argument("--no-plain-python", dest="py_func", action="store_false",
                         help="skip the LSODA baseline with the equations as plain Python (about 4 s per controller)")
     parser.add_argument("--method", choices=eha.scenario.METHODS, default=eha.SolverSettings.method,
-                        help="solver.method of ours (default auto: DOP853 where S is outside the boundary layer)")
+                        help=f"solver.method of ours (default {eha.SolverSettings.method}, the simulator's)")
     args = parser.parse_args()
 
     scenario = eha.Scenario(solver=eha.SolverSettings(method=args.method))

@@ -724,7 +724,8 @@ def integrate(gains, ctrl, pm, p, ref, base_load, lp, u_max, duration, sample_ti
                 else:
                     hold = min(2 * hold, AFFINE_HOLD_MAX)
                 hold_until = t + hold * h_grid
-            elif target < 0 and not pending and t >= hold_until and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm, ctrl[3]):
+            elif (target < 0 and not pending and t >= hold_until
+                  and aff.in_affine_regime(S, u_demand, y[2], phi, u_max, pm, ctrl[3])):
                 target = int(math.floor(t / h_grid + 1e-9)) + 1
 
     if not math.isfinite(sse):

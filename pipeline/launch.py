@@ -27,6 +27,7 @@ import contextlib
 import copy
 import importlib
 import os
+import pickle
 import sys
 import time
 import uuid
@@ -53,6 +54,23 @@ _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
 JOBLIB_LAUNCHER = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 
 
+class _Composition:
+    """A composed config, copied for each job that starts from it: unpickled from the bytes it
+    was pickled to once (2 ms for a job's config), or deep-copied (10 ms) where pickle cannot
+    name a class the config refers to (a plugin's config class that Hydra's plugin scan
+    imported again)."""
+
+    def __init__(self, config: DictConfig) -> None:
+        self.config = config
+        try:
+            self.pickled: bytes | None = pickle.dumps(config, protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            self.pickled = None
+
+    def copy(self) -> DictConfig:
+        return copy.deepcopy(self.config) if self.pickled is None else pickle.loads(self.pickled)
+
+
 @dataclass
 class _WorkerCache:
     """What a worker process keeps for :class:`SweepConfigLoader`, for one launch at a time:
@@ -60,7 +78,7 @@ class _WorkerCache:
     the overrides parsed so far."""
 
     launch: str | None = None
-    composed: dict[tuple[Any, ...], DictConfig] = field(default_factory=dict)
+    composed: dict[tuple[Any, ...], _Composition] = field(default_factory=dict)
     repositories: dict[tuple[Any, ...], IConfigRepository] = field(default_factory=dict)
     parsed: dict[str, Override] = field(default_factory=dict)
 
@@ -144,11 +162,9 @@ class SweepConfigLoader(ConfigLoaderImpl):
         composed, values = split_overrides(parsed, is_group=cache.repositories[where].group_exists)
         key = (config_name, tuple(o.input_line for o in composed))
         if key not in cache.composed:
-            cache.composed[key] = self.load_configuration(config_name=config_name, overrides=list(key[1]),
-                                                          run_mode=RunMode.RUN)
-        # a deep copy, not a pickled one (1.5 ms instead of 12): the config refers to the classes
-        # of Hydra's plugins, which its plugin scan imports again, so that pickle cannot name them
-        cfg = copy.deepcopy(cache.composed[key])
+            cache.composed[key] = _Composition(self.load_configuration(
+                config_name=config_name, overrides=list(key[1]), run_mode=RunMode.RUN))
+        cfg = cache.composed[key].copy()
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there
@@ -347,9 +363,14 @@ def launch_takes_workers() -> None:
 
 
 def _prepare_worker() -> int:
-    """In a worker process: import the modules a job runs (about 2.6 s), before its first job."""
+    """In a worker process: import the modules a job runs (about 2.6 s), and scan Hydra's
+    plugins, before its first job. Scanned before any job's arguments are unpickled, the
+    plugins' config classes that the arguments name are those the scan imported: the configs
+    composed from them pickle (:class:`_Composition`)."""
     import hydra_plugins.hydra_joblib_launcher._core  # noqa: F401 - the task joblib unpickles
     from . import callbacks, job, recording  # noqa: F401
+
+    Plugins.instance()
 
     job._import_first_use_modules(None)
     return os.getpid()
@@ -426,11 +447,35 @@ def _sweep_config_loader() -> Iterator[None]:
         wait_for_kernels()  # Hydra's launch is next
 
     core = importlib.import_module(launcher.__module__.rpartition(".")[0] + "._core")
-    hydras_execute_job = core.execute_job
+    hydras_execute_job, hydras_delayed = core.execute_job, core.delayed
     launcher.setup = setup_with_sweep_loader
     core.execute_job = worker_job.execute_job  # pickled by name: the workers run ours too
+    core.delayed = _delayed_with_launch_arguments(hydras_delayed)
     try:
         yield
     finally:
         launcher.setup = setup
-        core.execute_job = hydras_execute_job
+        core.execute_job, core.delayed = hydras_execute_job, hydras_delayed
+
+
+def _delayed_with_launch_arguments(delayed: Callable[[Callable[..., Any]], Callable[..., Any]]
+                                   ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """``joblib.delayed`` (``delayed``) for Hydra's joblib ``launch``, which calls
+    ``delayed(execute_job)(idx, overrides, hydra_context, config, task_function,
+    singleton_state)`` for each job: the call of :func:`pipeline.worker_job.execute_launched_job`
+    instead, with the arguments every job shares in one
+    :class:`~pipeline.worker_job.LaunchArguments` (pickled once for the launch)."""
+    shared: list[worker_job.LaunchArguments] = []
+
+    def delayed_job(function: Callable[..., Any]) -> Callable[..., Any]:
+        if function is not worker_job.execute_job:
+            return delayed(function)
+
+        def call(idx: int, overrides: Sequence[str], *arguments: Any) -> tuple[Any, tuple[Any, ...], dict]:
+            if not shared or not shared[0].same_as(*arguments):
+                shared[:] = [worker_job.LaunchArguments(*arguments)]
+            return worker_job.execute_launched_job, (idx, overrides, shared[0]), {}
+
+        return call
+
+    return delayed_job

@@ -9,12 +9,23 @@ config and into the Hydra config it made, instead of making it again) and one ma
 the job's keys: the same config, Hydra config, working directory, logging, callbacks, and the
 same :class:`~hydra.core.utils.JobReturn`. A job whose Hydra config asks for more than the
 pipeline's configs use (Hydra writing ``.hydra/`` itself, a working directory change) runs
-Hydra's own ``run_job``. Used within :func:`pipeline.launch.planned_sweep` only.
+Hydra's own ``run_job``.
+
+Hydra's ``launch`` hands every job the same context, config, task function and singleton
+state, which joblib pickles anew for each job (96 kB, about 21 ms in the launching process,
+on the cores the workers need) and each worker unpickles; and each job's return carries its
+configs back (48 kB, 10 ms to pickle in the worker). :class:`LaunchArguments` pickles those
+arguments once per launch, and :func:`execute_launched_job` returns the job's outcome without
+its configs (they stay in the job's ``.hydra`` record). Used within
+:func:`pipeline.launch.planned_sweep` only.
 """
 
 from __future__ import annotations
 
 import os
+import pickle
+import threading
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,6 +35,7 @@ from hydra.core.singleton import Singleton
 from hydra.core.utils import (JobReturn, JobRuntime, JobStatus, _flush_loggers, configure_log, env_override,
                               run_job, setup_globals)
 from hydra.types import HydraContext, TaskFunction
+from joblib.externals import cloudpickle
 from omegaconf import DictConfig, OmegaConf, open_dict, read_write
 
 JOB_DIR_KEY, JOB_SUBDIR_KEY = "hydra.sweep.dir", "hydra.sweep.subdir"
@@ -43,6 +55,60 @@ def execute_job(idx: int, overrides: Sequence[str], hydra_context: HydraContext,
         return run_job(hydra_context=hydra_context, config=sweep_config, task_function=task_function,
                        job_dir_key=JOB_DIR_KEY, job_subdir_key=JOB_SUBDIR_KEY)
     return _run_job(hydra_context, sweep_config, task_function)
+
+
+class LaunchArguments:
+    """The arguments Hydra's joblib ``launch`` passes every job alike, pickled once.
+
+    Pickling one of these copies two byte strings made on the first pickling (with
+    cloudpickle, as joblib's: the task function may live in ``__main__``). A worker unpickles
+    the config and the task function once per launch, since no job changes them (Hydra's
+    loader only reads the master config); the context (whose callbacks may keep state) and the
+    singleton state (which a job's Hydra config is set into) afresh for every job, as each
+    job of Hydra's own launch gets them.
+    """
+
+    def __init__(self, hydra_context: HydraContext, config: DictConfig, task_function: TaskFunction,
+                 singleton_state: dict[Any, Any]) -> None:
+        self.hydra_context, self.config = hydra_context, config
+        self.task_function, self.singleton_state = task_function, singleton_state
+        self._key = uuid.uuid4().hex
+        self._pickled: tuple[bytes, bytes] | None = None
+        self._lock = threading.Lock()  # joblib may pickle from more than one thread
+
+    def same_as(self, hydra_context: HydraContext, config: DictConfig, task_function: TaskFunction,
+                singleton_state: dict[Any, Any]) -> bool:
+        return (self.hydra_context is hydra_context and self.config is config
+                and self.task_function is task_function and self.singleton_state is singleton_state)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        with self._lock:
+            if self._pickled is None:
+                self._pickled = (cloudpickle.dumps((self.config, self.task_function)),
+                                 cloudpickle.dumps((self.hydra_context, self.singleton_state)))
+        return _received_arguments, (self._key, *self._pickled)
+
+
+#: In a worker: the config and task function of the launch it last ran a job of.
+_received: dict[str, tuple[DictConfig, TaskFunction]] = {}
+
+
+def _received_arguments(key: str, kept: bytes, fresh: bytes) -> LaunchArguments:
+    if key not in _received:
+        _received.clear()
+        _received[key] = pickle.loads(kept)
+    config, task_function = _received[key]
+    hydra_context, singleton_state = pickle.loads(fresh)
+    return LaunchArguments(hydra_context, config, task_function, singleton_state)
+
+
+def execute_launched_job(idx: int, overrides: Sequence[str], arguments: LaunchArguments) -> JobReturn:
+    """:func:`execute_job` with the launch's :class:`LaunchArguments`; the job's return
+    without the configs (Hydra's sweepers read its status and return value only)."""
+    ret = execute_job(idx, overrides, arguments.hydra_context, arguments.config, arguments.task_function,
+                      arguments.singleton_state)
+    return JobReturn(overrides=ret.overrides, working_dir=ret.working_dir, task_name=ret.task_name,
+                     status=ret.status, _return_value=ret._return_value)
 
 
 def _lean_path_applies(config: DictConfig) -> bool:

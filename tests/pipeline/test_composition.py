@@ -4,6 +4,7 @@ the joblib workers' (:class:`pipeline.launch.SweepConfigLoader`)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import random
 from pathlib import Path
@@ -159,6 +160,29 @@ def test_the_workers_loader_gives_the_config_hydras_own_gives(args, monkeypatch)
             assert OmegaConf.is_struct(got) and not OmegaConf.is_readonly(got.hydra)
             assert list(got.hydra.overrides.task) == list(overrides)
         assert fallbacks == []
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def test_a_composition_is_copied_by_pickle_and_by_a_deep_copy_where_pickle_cannot_name_a_class():
+    @dataclasses.dataclass
+    class Local:  # pickle names a class by its module and name: a local one it cannot
+        gain: float = 1.0
+
+    register_schemas()
+    try:
+        _, master, _ = _master_and_jobs(["seed=0"])
+        for config, pickles in ((master, True), (OmegaConf.structured(Local), False)):
+            composition = launch._Composition(config)
+            assert (composition.pickled is not None) == pickles
+            first, second = composition.copy(), composition.copy()
+            assert first is not config and first is not second
+            assert OmegaConf.to_yaml(first) == OmegaConf.to_yaml(config)
+            assert OmegaConf.get_type(first) is OmegaConf.get_type(config)
+            assert OmegaConf.is_struct(first) == OmegaConf.is_struct(config)
+            with open_dict(first):
+                first.seed = 9  # a copy's values are its own
+            assert "seed" not in config or config.seed == 0
     finally:
         GlobalHydra.instance().clear()
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import logging
 import os
+import pickle
 import shutil
 from pathlib import Path
 
@@ -120,3 +121,63 @@ def test_the_joblib_launcher_runs_the_pipelines_job_only_within_a_planned_sweep(
     with launch.planned_sweep(sweep.Plan("run", True, (), Path("."))):
         assert _core.execute_job is worker_job.execute_job
     assert _core.execute_job is hydras
+
+
+def test_the_launch_arguments_are_pickled_once_and_a_worker_keeps_only_the_config(monkeypatch):
+    register_schemas()
+    try:
+        hydras, master, jobs = _master_and_jobs(["seed=0,1", "particles=2"])
+        context = HydraContext(config_loader=launch.SweepConfigLoader.of(hydras), callbacks=Callbacks(master))
+        arguments = worker_job.LaunchArguments(context, master, _task, Singleton.get_state())
+        dumps = []
+        real = worker_job.cloudpickle.dumps
+        monkeypatch.setattr(worker_job.cloudpickle, "dumps", lambda obj: dumps.append(obj) or real(obj))
+        first, second = (pickle.loads(pickle.dumps(arguments)) for _ in range(2))
+        assert len(dumps) == 2  # the kept part and the fresh part, once each
+        assert first.config is second.config and first.task_function is second.task_function
+        assert first.hydra_context is not second.hydra_context
+        assert first.singleton_state is not second.singleton_state
+        assert OmegaConf.to_yaml(first.config) == OmegaConf.to_yaml(master)
+        # another launch's arguments: its own config
+        other = pickle.loads(pickle.dumps(worker_job.LaunchArguments(context, master, _task, Singleton.get_state())))
+        assert other.config is not first.config
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def test_a_launched_job_returns_hydras_outcome_without_the_configs(monkeypatch):
+    register_schemas()
+    monkeypatch.setenv("EHA_SWEEP_PID", "12345")
+    try:
+        hydras, master, jobs = _master_and_jobs(["seed=0,13", "particles=2"])
+        context = HydraContext(config_loader=launch.SweepConfigLoader.of(hydras), callbacks=Callbacks(master))
+        for idx, overrides in enumerate(jobs):
+            theirs, _ = _launched(_core.execute_job, context, master, idx, overrides)
+            arguments = pickle.loads(pickle.dumps(worker_job.LaunchArguments(context, master, _task,
+                                                                             Singleton.get_state())))
+            ret = pickle.loads(pickle.dumps(worker_job.execute_launched_job(idx, list(overrides), arguments)))
+            value = ret.return_value if ret.status == JobStatus.COMPLETED else repr(ret._return_value)
+            assert (value, ret.status, ret.overrides, ret.working_dir, ret.task_name) == (
+                theirs["value"], theirs["status"], theirs["overrides"], theirs["working_dir"], theirs["task_name"])
+            assert ret.cfg is None and ret.hydra_cfg is None
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def test_within_a_planned_sweep_the_launch_hands_each_job_the_same_launch_arguments():
+    from hydra.core.plugins import Plugins
+
+    from pipeline import sweep
+
+    Plugins.instance()
+    hydras_delayed = _core.delayed
+    shared = ("context", "config", _task, {"instances": {}})
+    with launch.planned_sweep(sweep.Plan("run", True, (), Path("."))):
+        calls = [_core.delayed(_core.execute_job)(idx, [f"seed={idx}"], *shared) for idx in range(3)]
+        other = _core.delayed(len)("abc")
+    assert _core.delayed is hydras_delayed
+    assert {function for function, _, _ in calls} == {worker_job.execute_launched_job}
+    assert [args[:2] for _, args, _ in calls] == [(idx, [f"seed={idx}"]) for idx in range(3)]
+    (arguments,) = {id(args[2]): args[2] for _, args, _ in calls}.values()
+    assert (arguments.hydra_context, arguments.config, arguments.task_function) == shared[:3]
+    assert other[0] is len  # any other call as joblib's delayed makes it

@@ -1109,9 +1109,12 @@ class JobRecorder:
             frac = self._fractions(pts)
             colors = np.concatenate([cost_colors(s.particles[1]) for s in with_particles])  # per population
             n = len(with_particles)
+            # each value formatted once, not once per plane it appears in
+            gains_text = [[_number(v) for v in p] for p in pts]
+            costs_text = [format(c, ".6g") for c in costs]
             for a, b in self._pairs:
                 ga, gb = self.gain_names[a], self.gain_names[b]
-                labels = [f"{ga}={_number(p[a])}, {gb}={_number(p[b])}, SSE={c:.6g}" for p, c in zip(pts, costs)]
+                labels = [f"{ga}={g[a]}, {gb}={g[b]}, SSE={c}" for g, c in zip(gains_text, costs_text)]
                 self._send_columns(_plane_entity(self.gain_names, (a, b)), at_particles, [
                     *rr.Points2D.columns(positions=frac[:, [a, b]], colors=colors, labels=labels).partition(lengths),
                     *rr.Points2D.columns(radii=[_PARTICLE_RADIUS] * n, show_labels=[False] * n,

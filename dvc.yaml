@@ -5,7 +5,7 @@
 # Heavy outs (the sweep folders) live in the DVC cache; the small final ones (tables, figures,
 # report, metrics) are committed to git (cache: false), so a fresh clone shows them.
 # The five sweep stages are frozen (frozen: true): their outs in dvc.lock are the sweeps of
-# 0.3.0, recomputed on 2026-12-18 in 64 minutes on this machine. tables, figures and report, made from those sweeps,
+# 0.4.0, recomputed on 2026-12-18 in 49 minutes on this machine. tables, figures and report, made from those sweeps,
 # are frozen with them: their inputs are in the cache of the machine that ran the sweeps, not in
 # a clone, and a stage whose input is missing stops even `dvc repro --dry` (treeverse/dvc#9021).
 # `dvc status` does not compare a frozen stage's code deps; `dvc repro` does not run it. To

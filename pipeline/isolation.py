@@ -2,9 +2,12 @@
 
 A sweep's worker processes are long-lived (joblib's loky pool): if the out-of-memory killer,
 a ``kill -9`` or a crash in compiled code ends one of them, loky tears the whole pool down
-and every job in flight is lost with it. Forking the warm worker for each job (a few ms, the
-imports and compiled kernels are shared copy-on-write) keeps the worker alive: it sees the
-child's exit status, records the job as failed with the signal, and goes on to the next job.
+and every job in flight is lost with it. Running each job in a child forked from the warm
+worker (the imports and compiled kernels are shared copy-on-write) keeps the worker alive: it
+sees the child's exit status, records the job as failed with the signal, and goes on to the
+next job. :func:`run_forked` forks a child for one work; :func:`run_reused` keeps the child
+for the next works (what the libraries set up on first use is then set up once, not in every
+job), and replaces it when it is gone or a work failed.
 
 The child reports progress to the parent over a pipe (one JSON object per line), so what a
 killed job had done (evaluations, history so far) is known without writing to disk. A child
@@ -13,6 +16,7 @@ ends when its parent ends (``PR_SET_PDEATHSIG`` where Linux offers it, and a wat
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
@@ -184,21 +188,225 @@ def run_forked(work: Callable[[Callable[[dict[str, Any]], None]], int],
     return ChildOutcome(os.waitstatus_to_exitcode(status), None, messages, max_rss)
 
 
+#: The first line a reused child sends for a work (it has it, and runs it), and the last (its
+#: status and the work's peak memory).
+_START, _END = "__start_of_work__", "__end_of_work__"
+#: Works a reused child runs before it is replaced (what a long run of jobs leaves in its heap
+#: is dropped with it).
+REUSE_LIMIT = 100
+
+
+def _peak_memory_bytes() -> int:
+    """This process's peak resident memory since the last :func:`_reset_peak_memory`, bytes."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    import resource
+
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+
+
+def _reset_peak_memory() -> None:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # resets VmHWM (Linux 4.0+)
+    except OSError:
+        pass
+
+
+class _ReusedChild:
+    """A child forked once, running one work after another: each work gets the child's warm
+    state (what the libraries set up on first use: Rerun's stream, pyarrow, the parquet
+    writer, about 60 ms of a grid job in a fresh fork) and runs with the parent's environment
+    and working directory of the moment. A work that ends with a non-zero status ends the
+    child with it, as a forked child's exit would."""
+
+    def __init__(self, generation: Any) -> None:
+        self.generation, self.works, self.parent = generation, 0, os.getpid()
+        request_r, request_w = os.pipe()
+        response_r, response_w = os.pipe()
+        self.pid = os.fork()
+        if self.pid == 0:  # the child
+            status = 1
+            try:
+                os.close(request_w)
+                os.close(response_r)
+                _die_with_parent(self.parent)
+                status = _serve(request_r, response_w)
+            except BaseException:  # noqa: BLE001 - the child must never return into the parent's code
+                import traceback
+
+                traceback.print_exc()
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(status)
+        os.close(request_r)
+        os.close(response_w)
+        self.requests = os.fdopen(request_w, "wb")
+        self.responses = os.fdopen(response_r, "r", encoding="utf-8")
+
+    def alive(self) -> bool:
+        try:
+            return os.waitpid(self.pid, os.WNOHANG) == (0, 0)
+        except ChildProcessError:
+            return False
+
+    def close(self) -> None:
+        """Let the child end (it exits once its requests end) and reap it."""
+        for f in (self.requests, self.responses):
+            with contextlib.suppress(OSError):
+                f.close()
+        _end(self.pid, first=None)
+
+
+def _serve(request_fd: int, response_fd: int) -> int:
+    """The reused child's loop: run each work sent, until the parent closes the requests.
+    Returns the exit status."""
+    import pickle
+
+    requests = os.fdopen(request_fd, "rb")
+    writer = os.fdopen(response_fd, "w", buffering=1, encoding="utf-8")
+
+    def send(message: dict[str, Any]) -> None:
+        writer.write(json.dumps(message, allow_nan=False) + "\n")
+
+    while True:
+        try:
+            header = requests.read(8)
+            if len(header) < 8:
+                return 0
+            work, environ, cwd = pickle.loads(requests.read(int.from_bytes(header, "little")))
+        except KeyboardInterrupt:  # a Ctrl-C between works: the sweep is stopping
+            return EXIT_INTERRUPTED
+        if os.environ != environ:
+            os.environ.clear()
+            os.environ.update(environ)
+        if os.getcwd() != cwd:
+            os.chdir(cwd)
+        send({"kind": _START})
+        _reset_peak_memory()
+        status = 1
+        try:
+            status = int(work(send))
+        except BaseException:  # noqa: BLE001 - reported as a forked child's exit would be
+            import traceback
+
+            traceback.print_exc()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        send({"kind": _END, "status": status, "peak_memory_bytes": _peak_memory_bytes()})
+        if status != 0:
+            return status
+
+
+_reused: _ReusedChild | None = None
+
+
+def _started_work(child: _ReusedChild | None, payload: bytes, generation: Any) -> _ReusedChild | None:
+    """The child (``child``, or a new one) that has received ``payload`` and started it. A
+    child that was gone before it could start the work (killed while it waited: it is the
+    out-of-memory killer's preferred victim) is replaced, and the work sent again; None if
+    the new one is gone too."""
+    global _reused
+    for _ in range(2):
+        if child is None:
+            child = _reused = _ReusedChild(generation)
+        child.works += 1
+        try:
+            child.requests.write(len(payload).to_bytes(8, "little") + payload)
+            child.requests.flush()
+            line = child.responses.readline()
+        except BrokenPipeError:
+            line = ""
+        if line and json.loads(line).get("kind") == _START:
+            return child
+        child.close()  # gone (or not a child of ours any more): reaped
+        child = _reused = None
+    return None
+
+
+def run_reused(work: Callable[[Callable[[dict[str, Any]], None]], int],
+               on_start: Callable[[int], None] | None = None, *, generation: Any = None) -> ChildOutcome:
+    """:func:`run_forked`, in a child this process forked for an earlier work if it is still
+    there and of the same ``generation`` (else in a new one, which stays for the next).
+
+    ``work`` is pickled to the child (with cloudpickle: a closure may be), and runs with this
+    process's environment and working directory. The outcome is :func:`run_forked`'s: the
+    work's exit status, or the signal that ended the child during it; ``max_rss_bytes`` is the
+    child's peak memory during this work (over all its works, when a signal ended it).
+    """
+    global _reused
+    from joblib.externals import cloudpickle
+
+    payload = cloudpickle.dumps((work, dict(os.environ), os.getcwd()))
+    child = _reused
+    if child is not None and (child.parent != os.getpid() or child.generation != generation
+                              or child.works >= REUSE_LIMIT or not child.alive()):
+        if child.parent == os.getpid():
+            child.close()
+        child = _reused = None
+    try:
+        child = _started_work(child, payload, generation)
+    except BaseException:
+        if _reused is not None:
+            _end(_reused.pid)
+        _reused = None
+        raise
+    if child is None:  # a child that cannot start a work: a fresh fork for this one
+        return run_forked(work, on_start=on_start)
+    messages: list[dict[str, Any]] = []
+    try:
+        if on_start is not None:
+            on_start(child.pid)
+        for line in child.responses:
+            try:
+                message = json.loads(line)
+            except ValueError:
+                continue  # a line cut short by the child's death
+            if message.get("kind") == _END:
+                status = int(message["status"])
+                if status != 0:  # the child ends with it
+                    _reused = None
+                    child.close()
+                return ChildOutcome(status, None, messages, int(message["peak_memory_bytes"]))
+            messages.append(message)
+        _reused = None
+        _, status, usage = os.wait4(child.pid, 0)
+    except BaseException:
+        _reused = None
+        _end(child.pid)
+        raise
+    max_rss = int(usage.ru_maxrss) * 1024  # KiB on Linux
+    if os.WIFSIGNALED(status):
+        return ChildOutcome(None, os.WTERMSIG(status), messages, max_rss)
+    return ChildOutcome(os.waitstatus_to_exitcode(status), None, messages, max_rss)
+
+
 def run(work: Callable[[Callable[[dict[str, Any]], None]], int], *, isolate: bool,
-        on_start: Callable[[int], None] | None = None) -> ChildOutcome:
-    """:func:`run_forked` when ``isolate`` (and fork exists), else ``work`` in this process
-    with its messages collected: the same outcome either way, without the protection."""
+        on_start: Callable[[int], None] | None = None, reuse: bool = False,
+        generation: Any = None) -> ChildOutcome:
+    """:func:`run_forked` when ``isolate`` (and fork exists; :func:`run_reused` when ``reuse``),
+    else ``work`` in this process with its messages collected: the same outcome either way,
+    without the protection."""
     if isolate and fork_available():
+        if reuse:
+            return run_reused(work, on_start=on_start, generation=generation)
         return run_forked(work, on_start=on_start)
     sent: list[dict[str, Any]] = []
     return ChildOutcome(work(sent.append), None, sent)
 
 
-def _end(pid: int) -> None:
-    """Stop a child and reap it."""
-    for sig, wait in ((signal.SIGTERM, 2.0), (signal.SIGKILL, 5.0)):
+def _end(pid: int, first: int | None = signal.SIGTERM) -> None:
+    """Stop a child and reap it: ``first`` (None: only wait for it to exit), then SIGKILL."""
+    for sig, wait in ((first, 2.0), (signal.SIGKILL, 5.0)):
         try:
-            os.kill(pid, sig)
+            if sig is not None:
+                os.kill(pid, sig)
         except ProcessLookupError:
             return
         deadline = time.monotonic() + wait

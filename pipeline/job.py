@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow.parquet as pq
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 import eha
 from eha.integrator import OK, STATUS_NAMES
@@ -267,14 +267,19 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Sce
         _import_first_use_modules(str(cfg.algo.name))
         _warm_kernels(scenario, controller)
     _freeze_heap()
+    logging_setup = _job_logging() if isolate else None
     retries = int(cfg.runner.retries)
     started = time.perf_counter()
     killed: list[str] = []
     for attempt in range(1, retries + 2):
         def work(send) -> int:
+            _configure_logging(logging_setup)
             return _compute(cfg, job_dir, digest, scenario, controller, send, attempt, started, killed)
 
-        outcome = isolation.run(work, isolate=isolate, on_start=lambda pid: lock.describe(job_pid=pid))
+        # in this worker's reused child (a signal still ends that job only), replaced once
+        # the worker holds kernels the child was forked without
+        outcome = isolation.run(work, isolate=isolate, reuse=True, generation=frozenset(_warm),
+                                on_start=lambda pid: lock.describe(job_pid=pid))
         last = outcome.last("progress") or {}
         _raise_fatal(outcome, job_dir, "job interrupted:")
         if outcome.exit_code == 0:
@@ -433,6 +438,26 @@ def _warm_kernels(scenario: eha.Scenario, controller: eha.SlidingModeController)
         compile_thinning()
     except Exception:  # noqa: BLE001 - the job itself will report it
         pass
+
+
+def _job_logging() -> tuple[dict[str, Any], Any] | None:
+    """The logging Hydra set up for this job in this process (``hydra.job_logging`` resolved,
+    so the log file is the job's, and ``hydra.verbose``); None outside a Hydra job."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized() or HydraConfig.get().job_logging is None:
+        return None
+    hydra = HydraConfig.get()
+    verbose = hydra.verbose if isinstance(hydra.verbose, (bool, str)) else list(hydra.verbose)
+    return OmegaConf.to_container(hydra.job_logging, resolve=True), verbose
+
+
+def _configure_logging(setup: tuple[dict[str, Any], Any] | None) -> None:
+    """In a job's (reused) child: the job's logging, as Hydra configured it for the job."""
+    if setup is not None:
+        from hydra.core.utils import configure_log
+
+        configure_log(OmegaConf.create(setup[0]), setup[1])
 
 
 _frozen = False

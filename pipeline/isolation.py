@@ -27,7 +27,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 #: Set by the launching process of a sweep to its pid, so its workers can end with it.
 LAUNCHER_PID_ENV = "EHA_SWEEP_PID"
@@ -122,6 +122,30 @@ def watch_parent(parent: int, interval: float = 0.5) -> threading.Thread:
     return thread
 
 
+def _exit_with(child: Callable[[], int]) -> NoReturn:
+    """End a forked child with the status ``child()`` returns (1, its traceback printed, if it
+    raises): the child must never return into the parent's code."""
+    status = 1
+    try:
+        status = child()
+    except BaseException:  # noqa: BLE001 - whatever it is, the child ends here
+        import traceback
+
+        traceback.print_exc()
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
+
+
+def _outcome(status: int, usage: Any, messages: list[dict[str, Any]]) -> ChildOutcome:
+    """The outcome of a child reaped with ``os.wait4``'s ``status`` and ``usage``."""
+    max_rss = int(usage.ru_maxrss) * 1024  # KiB on Linux
+    if os.WIFSIGNALED(status):
+        return ChildOutcome(None, os.WTERMSIG(status), messages, max_rss)
+    return ChildOutcome(os.waitstatus_to_exitcode(status), None, messages, max_rss)
+
+
 def run_forked(work: Callable[[Callable[[dict[str, Any]], None]], int],
                on_start: Callable[[int], None] | None = None) -> ChildOutcome:
     """Run ``work(send)`` in a forked child and wait for it.
@@ -148,8 +172,7 @@ def run_forked(work: Callable[[Callable[[dict[str, Any]], None]], int],
     read_fd, write_fd = os.pipe()
     pid = os.fork()
     if pid == 0:  # the child
-        status = 1
-        try:
+        def child() -> int:
             os.close(read_fd)
             _die_with_parent(parent)
             writer = os.fdopen(write_fd, "w", buffering=1, encoding="utf-8")
@@ -159,14 +182,9 @@ def run_forked(work: Callable[[Callable[[dict[str, Any]], None]], int],
 
             status = int(work(send))
             writer.flush()
-        except BaseException:  # noqa: BLE001 - the child must never return into the parent's code
-            import traceback
+            return status
 
-            traceback.print_exc()
-        finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
-            os._exit(status)
+        _exit_with(child)
     os.close(write_fd)
     messages: list[dict[str, Any]] = []
     try:
@@ -182,10 +200,7 @@ def run_forked(work: Callable[[Callable[[dict[str, Any]], None]], int],
     except BaseException:
         _end(pid)
         raise
-    max_rss = int(usage.ru_maxrss) * 1024  # KiB on Linux
-    if os.WIFSIGNALED(status):
-        return ChildOutcome(None, os.WTERMSIG(status), messages, max_rss)
-    return ChildOutcome(os.waitstatus_to_exitcode(status), None, messages, max_rss)
+    return _outcome(status, usage, messages)
 
 
 #: The first line a reused child sends for a work (it has it, and runs it), and the last (its
@@ -231,20 +246,13 @@ class _ReusedChild:
         response_r, response_w = os.pipe()
         self.pid = os.fork()
         if self.pid == 0:  # the child
-            status = 1
-            try:
+            def child() -> int:
                 os.close(request_w)
                 os.close(response_r)
                 _die_with_parent(self.parent)
-                status = _serve(request_r, response_w)
-            except BaseException:  # noqa: BLE001 - the child must never return into the parent's code
-                import traceback
+                return _serve(request_r, response_w)
 
-                traceback.print_exc()
-            finally:
-                sys.stdout.flush()
-                sys.stderr.flush()
-                os._exit(status)
+            _exit_with(child)
         os.close(request_r)
         os.close(response_w)
         self.requests = os.fdopen(request_w, "wb")
@@ -381,10 +389,7 @@ def run_reused(work: Callable[[Callable[[dict[str, Any]], None]], int],
         _reused = None
         _end(child.pid)
         raise
-    max_rss = int(usage.ru_maxrss) * 1024  # KiB on Linux
-    if os.WIFSIGNALED(status):
-        return ChildOutcome(None, os.WTERMSIG(status), messages, max_rss)
-    return ChildOutcome(os.waitstatus_to_exitcode(status), None, messages, max_rss)
+    return _outcome(status, usage, messages)
 
 
 def run(work: Callable[[Callable[[dict[str, Any]], None]], int], *, isolate: bool,

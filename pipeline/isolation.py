@@ -122,20 +122,40 @@ def watch_parent(parent: int, interval: float = 0.5) -> threading.Thread:
     return thread
 
 
-def _exit_with(child: Callable[[], int]) -> NoReturn:
-    """End a forked child with the status ``child()`` returns (1, its traceback printed, if it
-    raises): the child must never return into the parent's code."""
+def _status_of(run: Callable[[], int]) -> int:
+    """The status ``run()`` returns, or 1 with its traceback printed if it raises; stdout and
+    stderr flushed either way (a forked child ends with ``os._exit``, which does not)."""
     status = 1
     try:
-        status = child()
-    except BaseException:  # noqa: BLE001 - whatever it is, the child ends here
+        status = int(run())
+    except BaseException:  # noqa: BLE001 - whatever it is, it ends the work with status 1
         import traceback
 
         traceback.print_exc()
     finally:
         sys.stdout.flush()
         sys.stderr.flush()
+    return status
+
+
+def _exit_with(child: Callable[[], int]) -> NoReturn:
+    """End a forked child with :func:`_status_of` ``child``: it must never return into the
+    parent's code."""
+    status = 1
+    try:
+        status = _status_of(child)
+    finally:
         os._exit(status)
+
+
+def _line_sender(fd: int) -> Callable[[dict[str, Any]], None]:
+    """``send(message)``: one JSON object a line on the pipe ``fd``, each line written at once."""
+    writer = os.fdopen(fd, "w", buffering=1, encoding="utf-8")
+
+    def send(message: dict[str, Any]) -> None:
+        writer.write(json.dumps(message, allow_nan=False) + "\n")
+
+    return send
 
 
 def _outcome(status: int, usage: Any, messages: list[dict[str, Any]]) -> ChildOutcome:
@@ -175,14 +195,7 @@ def run_forked(work: Callable[[Callable[[dict[str, Any]], None]], int],
         def child() -> int:
             os.close(read_fd)
             _die_with_parent(parent)
-            writer = os.fdopen(write_fd, "w", buffering=1, encoding="utf-8")
-
-            def send(message: dict[str, Any]) -> None:
-                writer.write(json.dumps(message, allow_nan=False) + "\n")
-
-            status = int(work(send))
-            writer.flush()
-            return status
+            return work(_line_sender(write_fd))
 
         _exit_with(child)
     os.close(write_fd)
@@ -278,11 +291,7 @@ def _serve(request_fd: int, response_fd: int) -> int:
     import pickle
 
     requests = os.fdopen(request_fd, "rb")
-    writer = os.fdopen(response_fd, "w", buffering=1, encoding="utf-8")
-
-    def send(message: dict[str, Any]) -> None:
-        writer.write(json.dumps(message, allow_nan=False) + "\n")
-
+    send = _line_sender(response_fd)
     while True:
         try:
             header = requests.read(8)
@@ -298,15 +307,7 @@ def _serve(request_fd: int, response_fd: int) -> int:
             os.chdir(cwd)
         send({"kind": _START})
         _reset_peak_memory()
-        status = 1
-        try:
-            status = int(work(send))
-        except BaseException:  # noqa: BLE001 - reported as a forked child's exit would be
-            import traceback
-
-            traceback.print_exc()
-        sys.stdout.flush()
-        sys.stderr.flush()
+        status = _status_of(lambda: work(send))
         send({"kind": _END, "status": status, "peak_memory_bytes": _peak_memory_bytes()})
         if status != 0:
             return status

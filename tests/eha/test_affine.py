@@ -199,7 +199,7 @@ def test_exact_steps_for_the_controllers_settings(controller):
 
 
 _LAST_SAMPLE = """
-import dataclasses, eha
+import eha
 for name in ("csmc", "msmc"):
     scenario = eha.Scenario(duration=2e-3, disturbance=0.0)  # affine from the start
     gains = eha.make_controller(name).bounds_array().mean(axis=1)

@@ -18,7 +18,7 @@ a launch: the batch holds the plan's pending jobs only, and is not composed agai
 process. A batch entry the plan does not know is launched as before (the job itself checks
 whether it is up to date). Within the same block each joblib worker composes a set of group
 choices once (:class:`SweepConfigLoader`) instead of composing every job whole, and runs each
-job with :func:`pipeline.worker_job.execute_job` (the config copied twice, not five times).
+job with :func:`pipeline.worker_job.execute_job` (the config copied once, not five times).
 """
 
 from __future__ import annotations
@@ -54,11 +54,10 @@ _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
 JOBLIB_LAUNCHER = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 
 
-class _Composition:
-    """A composed config, copied for each job that starts from it: unpickled from the bytes it
-    was pickled to once (2 ms for a job's config), or deep-copied (10 ms) where pickle cannot
-    name a class the config refers to (a plugin's config class that Hydra's plugin scan
-    imported again)."""
+class _Copier:
+    """Copies of a config: unpickled from the bytes it was pickled to once (2 ms for a job's
+    config), or deep-copied (10 ms) where pickle cannot name a class the config refers to (a
+    plugin's config class that Hydra's plugin scan imported again)."""
 
     def __init__(self, config: DictConfig) -> None:
         self.config = config
@@ -69,6 +68,25 @@ class _Composition:
 
     def copy(self) -> DictConfig:
         return copy.deepcopy(self.config) if self.pickled is None else pickle.loads(self.pickled)
+
+
+class _Composition(_Copier):
+    """A composed config, copied for each job that starts from it (:class:`_Copier`), and
+    the task's part of it (:func:`pipeline.worker_job.masked_task_config`), made once and
+    copied the same way for each job."""
+
+    def __init__(self, config: DictConfig) -> None:
+        super().__init__(config)
+        self._task: _Copier | None = None
+
+    def task_copy(self, values: Sequence[Override]) -> DictConfig:
+        """The task's part of a copy to which the plain ``values`` were applied, without
+        copying that copy again: the same keys, values and type (without the flags)."""
+        if self._task is None:
+            self._task = _Copier(worker_job.masked_task_config(self.config))
+        task = self._task.copy()
+        ConfigLoaderImpl._apply_overrides_to_config(list(values), task)
+        return task
 
 
 @dataclass
@@ -164,8 +182,12 @@ class SweepConfigLoader(ConfigLoaderImpl):
         if key not in cache.composed:
             cache.composed[key] = _Composition(self.load_configuration(
                 config_name=config_name, overrides=list(key[1]), run_mode=RunMode.RUN))
-        cfg = cache.composed[key].copy()
+        composition = cache.composed[key]
+        cfg = composition.copy()
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
+        # the task's config, if the job asks for it, from the composition's (the job's keys
+        # below are all in its hydra node)
+        worker_job.offer_task_config(cfg, lambda: composition.task_copy(values))
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there
         for name, own in (("hydra", of_hydra), ("task", of_task)):

@@ -1,13 +1,15 @@
-"""A job in a worker of Hydra's joblib launcher, with its config copied twice instead of five times.
+"""A job in a worker of Hydra's joblib launcher, its config copied once instead of five times.
 
 Hydra's ``execute_job`` and ``run_job`` build a job's view of its config in three calls of
 ``HydraConfig.set_config`` (each a masked copy of the whole config, about 15 ms) and two deep
 copies (the job's config less its hydra node, and the Hydra config for the job's return, 27
 ms), about a third of a worker's time between two of the grid's jobs. :func:`execute_job`
-takes the same steps with one ``set_config`` (the job's output folder is written into the
-config and into the Hydra config it made, instead of making it again) and one masked copy of
-the job's keys: the same config, Hydra config, working directory, logging, callbacks, and the
-same :class:`~hydra.core.utils.JobReturn`. A job whose Hydra config asks for more than the
+takes the same steps with one ``set_config`` that shares the config's hydra node instead of
+copying it (the job's output folder is written into that node, instead of making the Hydra
+config again), and the task's config copied from the one its composition made
+(:func:`offer_task_config`; a masked copy of the job's keys otherwise): the same config,
+Hydra config, working directory, logging, callbacks, and the same
+:class:`~hydra.core.utils.JobReturn`. A job whose Hydra config asks for more than the
 pipeline's configs use (Hydra writing ``.hydra/`` itself, a working directory change) runs
 Hydra's own ``run_job``.
 
@@ -26,7 +28,7 @@ import os
 import pickle
 import threading
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +38,7 @@ from hydra.core.utils import (JobReturn, JobRuntime, JobStatus, _flush_loggers, 
                               run_job, setup_globals)
 from hydra.types import HydraContext, TaskFunction
 from joblib.externals import cloudpickle
-from omegaconf import DictConfig, OmegaConf, open_dict, read_write
+from omegaconf import DictConfig, OmegaConf, flag_override, open_dict, read_write
 
 JOB_DIR_KEY, JOB_SUBDIR_KEY = "hydra.sweep.dir", "hydra.sweep.subdir"
 
@@ -121,18 +123,17 @@ def _run_job(hydra_context: HydraContext, config: DictConfig, task_function: Tas
     # hydra.core.utils.run_job (Hydra 1.3), for a job that keeps its working directory and
     # whose .hydra/ Hydra does not write
     callbacks = hydra_context.callbacks
-    hydra_config = HydraConfig.instance()
     # the job's Hydra config stays in place after the job, as the one execute_job sets does
     # after Hydra's run_job
-    hydra_config.set_config(config)  # the folder's keys may interpolate through it
+    hydra_config = _set_hydra_config(config)  # the folder's keys may interpolate through it
     output_dir = os.path.join(str(OmegaConf.select(config, JOB_DIR_KEY)), str(OmegaConf.select(config, JOB_SUBDIR_KEY)))
-    # into the config and into the Hydra config its masked copy made: what Hydra's second
+    # into the config, whose hydra node the Hydra config shares: what Hydra's second
     # set_config would give, without copying the whole config again
-    for runtime in (config.hydra.runtime, hydra_config.cfg.hydra.runtime):
-        with read_write(runtime), open_dict(runtime):
-            runtime.output_dir = os.path.abspath(output_dir)
+    runtime = config.hydra.runtime
+    with read_write(runtime), open_dict(runtime):
+        runtime.output_dir = os.path.abspath(output_dir)
     ret = JobReturn()
-    task_cfg = _without_hydra(config)
+    task_cfg = task_config(config)
     ret.cfg = task_cfg
     # the Hydra config itself, not a copy: nothing changes it once the job has it (the
     # next job's set_config makes a new one)
@@ -157,10 +158,45 @@ def _run_job(hydra_context: HydraContext, config: DictConfig, task_function: Tas
     return ret
 
 
-def _without_hydra(config: DictConfig) -> DictConfig:
+def _set_hydra_config(config: DictConfig) -> HydraConfig:
+    """``HydraConfig.instance().set_config(config)``, with the config's own hydra node in
+    place of the copy Hydra makes of it (6 ms a job): the same node, read-only, its parent the
+    job's config, in a config of its own; returns the ``HydraConfig``."""
+    hydra_config = HydraConfig.instance()
+    OmegaConf.set_readonly(config.hydra, True)
+    view = OmegaConf.create()
+    with flag_override(view, "no_deepcopy_set_nodes", True):  # as Hydra's own composition sets nodes
+        view.hydra = config.hydra
+    config.hydra._set_parent(config)  # interpolations from the hydra node reach the job's keys
+    hydra_config.cfg = view
+    return hydra_config
+
+
+#: The job config whose task config its loader offered to make (:func:`offer_task_config`),
+#: and the maker.
+_offered: tuple[DictConfig, Callable[[], DictConfig]] | None = None
+
+
+def offer_task_config(config: DictConfig, make: Callable[[], DictConfig]) -> None:
+    """Say that ``make()`` gives :func:`task_config` of ``config`` for less than copying it:
+    used once, by the next job whose config is ``config`` itself, and only while nothing
+    outside the hydra node changes ``config``."""
+    global _offered
+    _offered = (config, make)
+
+
+def task_config(config: DictConfig) -> DictConfig:
     """The job's config less its hydra node, as Hydra's deep copy and deletion give it (its
-    keys in order, its struct and read-only flags), by a masked copy of the other keys."""
-    task_cfg = OmegaConf.masked_copy(config, [key for key in config.keys() if key != "hydra"])
+    keys in order, its struct and read-only flags): what its loader offered for it, or a
+    masked copy of the other keys."""
+    global _offered
+    offered, _offered = _offered, None
+    task_cfg = offered[1]() if offered is not None and offered[0] is config else masked_task_config(config)
     OmegaConf.set_struct(task_cfg, OmegaConf.is_struct(config))
     OmegaConf.set_readonly(task_cfg, OmegaConf.is_readonly(config))
     return task_cfg
+
+
+def masked_task_config(config: DictConfig) -> DictConfig:
+    """A masked copy of the config's keys other than ``hydra`` (without its flags)."""
+    return OmegaConf.masked_copy(config, [key for key in config.keys() if key != "hydra"])

@@ -15,9 +15,9 @@ from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra.core.global_hydra import GlobalHydra
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.types import RunMode
-from omegaconf import OmegaConf, open_dict
+from omegaconf import OmegaConf, open_dict, read_write
 
-from pipeline import launch, sweep
+from pipeline import launch, sweep, worker_job
 from pipeline.config import config_hash, hash_job_config, job_config, register_schemas, without_neutral_keys
 from test_cli import run_cli
 
@@ -160,6 +160,36 @@ def test_the_workers_loader_gives_the_config_hydras_own_gives(args, monkeypatch)
             assert OmegaConf.is_struct(got) and not OmegaConf.is_readonly(got.hydra)
             assert list(got.hydra.overrides.task) == list(overrides)
         assert fallbacks == []
+    finally:
+        GlobalHydra.instance().clear()
+
+
+@pytest.mark.parametrize("args", WORKER_SWEEPS[:4], ids=[" ".join(a) for a in WORKER_SWEEPS[:4]])
+def test_a_jobs_task_config_made_from_its_composition_is_the_copy_hydra_would_make(args, monkeypatch):
+    monkeypatch.setenv("EHA_SWEEP_PID", "12345")
+    register_schemas()
+    masked = []
+    monkeypatch.setattr(worker_job, "masked_task_config",
+                        lambda cfg: masked.append(cfg) or OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"]))
+    try:
+        hydras, master, jobs = _master_and_jobs(args)
+        ours = launch.SweepConfigLoader.of(hydras)
+        for overrides in _sample(jobs, 6) * 2:
+            expected = hydras.load_sweep_config(master, list(overrides))
+            with read_write(expected), open_dict(expected):
+                del expected["hydra"]  # Hydra's run_job: a deep copy, less the hydra node
+            got = ours.load_sweep_config(master, list(overrides))
+            task = worker_job.task_config(got)
+            assert all(m is not got for m in masked)  # copied from the composition's, not from this config
+            assert OmegaConf.to_yaml(task) == OmegaConf.to_yaml(expected)
+            assert OmegaConf.is_struct(task) == OmegaConf.is_struct(expected)
+            assert OmegaConf.is_readonly(task) == OmegaConf.is_readonly(expected)
+            with open_dict(task):
+                task.seed = 12345  # the task's config is its own
+            assert got.seed != 12345
+        assert 0 < len(masked) <= len(launch._CACHE.composed)  # one masked copy a composition
+        worker_job.task_config(got)  # a second time: offered once, then masked
+        assert masked[-1] is got
     finally:
         GlobalHydra.instance().clear()
 

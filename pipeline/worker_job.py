@@ -32,6 +32,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from hydra.core.config_store import ConfigStore
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.core.singleton import Singleton
 from hydra.core.utils import (JobReturn, JobRuntime, JobStatus, _flush_loggers, configure_log, env_override,
@@ -59,15 +61,21 @@ def execute_job(idx: int, overrides: Sequence[str], hydra_context: HydraContext,
     return _run_job(hydra_context, sweep_config, task_function)
 
 
+#: The singletons a worker keeps for all the jobs of a launch, as it keeps the config loader:
+#: Hydra's config store and its global Hydra, which a job only reads (5 ms a job to unpickle).
+KEPT_SINGLETONS = (ConfigStore, GlobalHydra)
+
+
 class LaunchArguments:
     """The arguments Hydra's joblib ``launch`` passes every job alike, pickled once.
 
     Pickling one of these copies two byte strings made on the first pickling (with
     cloudpickle, as joblib's: the task function may live in ``__main__``). A worker unpickles
-    the config and the task function once per launch, since no job changes them (Hydra's
-    loader only reads the master config); the context (whose callbacks may keep state) and the
-    singleton state (which a job's Hydra config is set into) afresh for every job, as each
-    job of Hydra's own launch gets them.
+    once per launch what no job changes: the config (Hydra's loader only reads it), the task
+    function, the context's config loader (:class:`pipeline.launch.SweepConfigLoader` keeps
+    its compositions in the worker anyway) and the :data:`KEPT_SINGLETONS`. It unpickles afresh
+    for every job, as each job of Hydra's own launch gets them, the context's callbacks
+    (which may keep state) and the other singletons (a job's Hydra config is set into them).
     """
 
     def __init__(self, hydra_context: HydraContext, config: DictConfig, task_function: TaskFunction,
@@ -86,22 +94,29 @@ class LaunchArguments:
     def __reduce__(self) -> tuple[Any, ...]:
         with self._lock:
             if self._pickled is None:
-                self._pickled = (cloudpickle.dumps((self.config, self.task_function)),
-                                 cloudpickle.dumps((self.hydra_context, self.singleton_state)))
+                instances = self.singleton_state["instances"]
+                kept = {cls: instances[cls] for cls in KEPT_SINGLETONS if cls in instances}
+                fresh = {**self.singleton_state,
+                         "instances": {cls: obj for cls, obj in instances.items() if cls not in kept}}
+                self._pickled = (
+                    cloudpickle.dumps((self.config, self.task_function, self.hydra_context.config_loader, kept)),
+                    cloudpickle.dumps((self.hydra_context.callbacks, fresh)))
         return _received_arguments, (self._key, *self._pickled)
 
 
-#: In a worker: the config and task function of the launch it last ran a job of.
-_received: dict[str, tuple[DictConfig, TaskFunction]] = {}
+#: In a worker: what it keeps of the launch it last ran a job of (:class:`LaunchArguments`).
+_received: dict[str, tuple[DictConfig, TaskFunction, Any, dict[type, Any]]] = {}
 
 
 def _received_arguments(key: str, kept: bytes, fresh: bytes) -> LaunchArguments:
     if key not in _received:
         _received.clear()
         _received[key] = pickle.loads(kept)
-    config, task_function = _received[key]
-    hydra_context, singleton_state = pickle.loads(fresh)
-    return LaunchArguments(hydra_context, config, task_function, singleton_state)
+    config, task_function, config_loader, kept_instances = _received[key]
+    callbacks, singleton_state = pickle.loads(fresh)
+    singleton_state["instances"].update(kept_instances)
+    return LaunchArguments(HydraContext(config_loader=config_loader, callbacks=callbacks), config, task_function,
+                           singleton_state)
 
 
 def execute_launched_job(idx: int, overrides: Sequence[str], arguments: LaunchArguments) -> JobReturn:

@@ -123,7 +123,7 @@ def test_the_joblib_launcher_runs_the_pipelines_job_only_within_a_planned_sweep(
     assert _core.execute_job is hydras
 
 
-def test_the_launch_arguments_are_pickled_once_and_a_worker_keeps_only_the_config(monkeypatch):
+def test_the_launch_arguments_are_pickled_once_and_a_worker_keeps_what_no_job_changes(monkeypatch):
     register_schemas()
     try:
         hydras, master, jobs = _master_and_jobs(["seed=0,1", "particles=2"])
@@ -135,8 +135,12 @@ def test_the_launch_arguments_are_pickled_once_and_a_worker_keeps_only_the_confi
         first, second = (pickle.loads(pickle.dumps(arguments)) for _ in range(2))
         assert len(dumps) == 2  # the kept part and the fresh part, once each
         assert first.config is second.config and first.task_function is second.task_function
-        assert first.hydra_context is not second.hydra_context
+        assert first.hydra_context.config_loader is second.hydra_context.config_loader
+        assert first.hydra_context.callbacks is not second.hydra_context.callbacks
         assert first.singleton_state is not second.singleton_state
+        assert set(first.singleton_state["instances"]) == set(Singleton.get_state()["instances"])
+        for cls, instance in first.singleton_state["instances"].items():
+            assert (instance is second.singleton_state["instances"][cls]) == (cls in worker_job.KEPT_SINGLETONS)
         assert OmegaConf.to_yaml(first.config) == OmegaConf.to_yaml(master)
         # another launch's arguments: its own config
         other = pickle.loads(pickle.dumps(worker_job.LaunchArguments(context, master, _task, Singleton.get_state())))

@@ -8,9 +8,15 @@ own wall times: what one worker would have needed, so the ratio is the parallel 
 Then where the time went, from each job's ``timings_s`` (exclusive sections of its wall time:
 simulations of the optimiser and of the best gains, validation on the held-out plants, the
 optimiser's own work, the recording, the trajectory file, checksums, the rest of the job) and,
-outside the jobs, the launch: the workers' time not spent in a job (Hydra composing and
-starting each job, joblib's dispatch, the workers' start, idle ends of the sweep), as
-``workers x elapsed - sum of job times``.
+outside the jobs, the launch, split by the jobs' times on each worker (each job assigned to the
+worker that fell idle last before it started, as ``bench_overhead.py gaps`` does): the sweep's
+start (from the command's start to each worker's first job: imports, planning, Hydra's app,
+the workers' start), between jobs (Hydra composing and starting each job, joblib's dispatch),
+and the sweep's end (from each worker's last job to the command's end).
+
+Two shares of it are not simulation: **of a job** (its own time and its launch between jobs,
+over every job: what a longer sweep tends to) and **of the workers' time** (the sweep's start
+and end as well, ``workers x elapsed``).
 
 Usage: ``python benchmarks/bench_grid.py [--name bench_grid] [extra overrides...]``
 """
@@ -26,6 +32,25 @@ import time
 from pathlib import Path
 
 
+def launch_seconds(results: list[dict], workers: int, began: float, ended: float) -> tuple[float, float, float]:
+    """The workers' time outside the jobs, s: (the sweep's start, between jobs, its end),
+    from the jobs' start and end times (epoch s) and the command's ``began`` and ``ended``."""
+    jobs = sorted((r["finished_at"] - r["wall_time_s"], r["finished_at"]) for r in results)
+    busy_until: list[float] = []
+    start = between = 0.0
+    for job_start, job_end in jobs:
+        if len(busy_until) < workers:
+            start += job_start - began
+            busy_until.append(job_end)
+            continue
+        idle = [i for i, t in enumerate(busy_until) if t <= job_start] or list(range(len(busy_until)))
+        worker = max(idle, key=lambda i: busy_until[i])
+        between += job_start - busy_until[worker]
+        busy_until[worker] = job_end
+    start += (workers - len(busy_until)) * (ended - began)  # a worker without a job
+    return start, between, sum(ended - t for t in busy_until)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--name", default="bench_grid")
@@ -34,7 +59,7 @@ def main() -> int:
     args = parser.parse_args()
     cmd = [sys.executable, "-m", "pipeline", "run", "experiment=grid", "seed=0", f"name={args.name}", *args.overrides]
     shutil.rmtree(Path("outputs", args.name), ignore_errors=True)
-    started = time.perf_counter()
+    started, started_at = time.perf_counter(), time.time()
     proc = subprocess.run(cmd, capture_output=True, text=True)
     elapsed = time.perf_counter() - started
     if proc.returncode != 0:
@@ -54,14 +79,18 @@ def main() -> int:
         for name, seconds in r.get("timings_s", {}).items():
             parts[name] = parts.get(name, 0.0) + seconds
     workers = args.workers
-    parts["launch (outside the jobs)"] = max(workers * elapsed - job_time, 0.0)
+    start, between, end = launch_seconds(results, workers, started_at, started_at + elapsed)
+    parts |= {"launch: the sweep's start": start, "launch: between jobs": between, "launch: the sweep's end": end}
     total = sum(parts.values())
     simulation = parts.get("simulation", 0.0) + parts.get("validation", 0.0)
     print(f"| where the {workers} workers' time went | s | share |")
     print("|---|---:|---:|")
     for name, seconds in sorted(parts.items(), key=lambda kv: -kv[1]):
         print(f"| {name} | {seconds:.1f} | {100 * seconds / total:.1f} % |")
-    print(f"\nnot simulation: {100 * (1 - simulation / total):.1f} % of the workers' time (target < 10 %)")
+    print(f"\nnot simulation, of a job (its time and its launch between jobs): "
+          f"{100 * (1 - simulation / (job_time + between)):.1f} %")
+    print(f"not simulation, of the workers' time (with the sweep's start and end): "
+          f"{100 * (1 - simulation / total):.1f} % (target < 10 %)")
     return 0
 
 

@@ -47,7 +47,7 @@ from hydra.types import HydraContext, RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from . import worker_job
-from .sweep import Plan, split_overrides
+from .sweep import Plan, _value_node, split_overrides
 
 _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
 #: The launcher whose workers get a :class:`SweepConfigLoader` (Hydra's registry name).
@@ -79,13 +79,21 @@ class _Composition(_Copier):
         super().__init__(config)
         self._task: _Copier | None = None
 
-    def task_copy(self, values: Sequence[Override]) -> DictConfig:
-        """The task's part of a copy to which the plain ``values`` were applied, without
-        copying that copy again: the same keys, values and type (without the flags)."""
+    def task_copy(self, config: DictConfig, values: Sequence[Override]) -> DictConfig:
+        """:func:`pipeline.worker_job.masked_task_config` of ``config``, a copy of this
+        composition to which the plain ``values`` were applied, without copying ``config``:
+        the composition's, with each of those leaves set to the value ``config`` holds there
+        (as its typed node converted it: ``disturbance=10500`` is 10500.0); a masked copy of
+        ``config`` where a value is not on a leaf of both."""
         if self._task is None:
             self._task = _Copier(worker_job.masked_task_config(self.config))
         task = self._task.copy()
-        ConfigLoaderImpl._apply_overrides_to_config(list(values), task)
+        for override in values:
+            key = override.get_key_element()
+            source, target = _value_node(config, key), _value_node(task, key)
+            if source is None or target is None:
+                return worker_job.masked_task_config(config)
+            target._set_value(source._value())
         return task
 
 
@@ -187,7 +195,7 @@ class SweepConfigLoader(ConfigLoaderImpl):
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
         # the task's config, if the job asks for it, from the composition's (the job's keys
         # below are all in its hydra node)
-        worker_job.offer_task_config(cfg, lambda: composition.task_copy(values))
+        worker_job.offer_task_config(cfg, lambda: composition.task_copy(cfg, values))
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there
         for name, own in (("hydra", of_hydra), ("task", of_task)):

@@ -164,7 +164,11 @@ def test_the_workers_loader_gives_the_config_hydras_own_gives(args, monkeypatch)
         GlobalHydra.instance().clear()
 
 
-@pytest.mark.parametrize("args", WORKER_SWEEPS[:4], ids=[" ".join(a) for a in WORKER_SWEEPS[:4]])
+#: ... and values a typed node converts (an integer for a float), on a top-level key and below one
+TASK_SWEEPS = [*WORKER_SWEEPS[:4], ["disturbance=10500,2e4", "plant.u_max=1,0.001", "particles=2"]]
+
+
+@pytest.mark.parametrize("args", TASK_SWEEPS, ids=[" ".join(a) for a in TASK_SWEEPS])
 def test_a_jobs_task_config_made_from_its_composition_is_the_copy_hydra_would_make(args, monkeypatch):
     monkeypatch.setenv("EHA_SWEEP_PID", "12345")
     register_schemas()

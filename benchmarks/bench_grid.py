@@ -31,24 +31,16 @@ import sys
 import time
 from pathlib import Path
 
+from bench_overhead import by_worker  # beside this script
+
 
 def launch_seconds(results: list[dict], workers: int, began: float, ended: float) -> tuple[float, float, float]:
     """The workers' time outside the jobs, s: (the sweep's start, between jobs, its end),
     from the jobs' start and end times (epoch s) and the command's ``began`` and ``ended``."""
-    jobs = sorted((r["finished_at"] - r["wall_time_s"], r["finished_at"]) for r in results)
-    busy_until: list[float] = []
-    start = between = 0.0
-    for job_start, job_end in jobs:
-        if len(busy_until) < workers:
-            start += job_start - began
-            busy_until.append(job_end)
-            continue
-        idle = [i for i, t in enumerate(busy_until) if t <= job_start] or list(range(len(busy_until)))
-        worker = max(idle, key=lambda i: busy_until[i])
-        between += job_start - busy_until[worker]
-        busy_until[worker] = job_end
-    start += (workers - len(busy_until)) * (ended - began)  # a worker without a job
-    return start, between, sum(ended - t for t in busy_until)
+    lanes = by_worker(results, workers)
+    start = sum(lane[0][0] - began for lane in lanes) + (workers - len(lanes)) * (ended - began)
+    between = sum(b[0] - a[1] for lane in lanes for a, b in zip(lane, lane[1:]))
+    return start, between, sum(ended - lane[-1][1] for lane in lanes)
 
 
 def main() -> int:

@@ -32,24 +32,27 @@ def plan_seconds(args: list[str], repeats: int = 3) -> list[float]:
     return times
 
 
+def by_worker(results: list[dict], workers: int) -> list[list[tuple[float, float]]]:
+    """Each worker's (start, end) of its jobs in order, epoch s, from the jobs' results: each
+    job to the worker that fell idle last before it started (the first ``workers`` jobs one
+    to each)."""
+    jobs = sorted((r["finished_at"] - r["wall_time_s"], r["finished_at"]) for r in results)
+    lanes: list[list[tuple[float, float]]] = []
+    for start, end in jobs:
+        if len(lanes) < workers:
+            lanes.append([(start, end)])
+            continue
+        ready = [lane for lane in lanes if lane[-1][1] <= start] or lanes
+        max(ready, key=lambda lane: lane[-1][1]).append((start, end))
+    return lanes
+
+
 def gaps(root: Path, workers: int = 2) -> tuple[list[float], list[float], float]:
     """(gaps between jobs on a worker, s; jobs' wall times, s; the jobs' span, s) of a sweep folder."""
-    jobs = []
-    for path in root.glob("*/result.json"):
-        result = json.loads(path.read_text())
-        jobs.append((result["finished_at"] - result["wall_time_s"], result["finished_at"]))
-    jobs.sort()
-    idle_since: list[float] = []
-    out = []
-    for start, end in jobs:
-        if len(idle_since) < workers:
-            idle_since.append(end)
-            continue
-        ready = [i for i, t in enumerate(idle_since) if t <= start] or list(range(len(idle_since)))
-        worker = max(ready, key=lambda i: idle_since[i])
-        out.append(start - idle_since[worker])
-        idle_since[worker] = end
-    return out, [end - start for start, end in jobs], max(e for _, e in jobs) - min(s for s, _ in jobs)
+    lanes = by_worker([json.loads(p.read_text()) for p in root.glob("*/result.json")], workers)
+    jobs = [job for lane in lanes for job in lane]
+    between = [b[0] - a[1] for lane in lanes for a, b in zip(lane, lane[1:])]
+    return between, [end - start for start, end in jobs], max(e for _, e in jobs) - min(s for s, _ in jobs)
 
 
 def worker_seconds(args: list[str], rounds: int = 3) -> dict[str, list[float]]:

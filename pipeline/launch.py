@@ -193,8 +193,8 @@ class SweepConfigLoader(ConfigLoaderImpl):
         composition = cache.composed[key]
         cfg = composition.copy()
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
-        # the task's config, if the job asks for it, from the composition's (the job's keys
-        # below are all in its hydra node)
+        # the task's config, if the job asks for it, from the composition's: what the lines
+        # below change is all in the hydra node, which the task's config leaves out
         worker_job.offer_task_config(cfg, lambda: composition.task_copy(cfg, values))
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there

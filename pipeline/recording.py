@@ -128,7 +128,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 import rerun_bindings
-from rerun.chunk import RrdReader
+from rerun.chunk import Chunk, RrdReader
 
 from pipeline.io import atomic_path
 
@@ -581,14 +581,42 @@ class _PipeDrain:
         return not self._thread.is_alive()
 
 
-def _open_sink(rec: rr.RecordingStream, blueprint: rrb.Blueprint, out: BinaryIO) -> _PipeDrain:
-    """Point ``rec``'s file sink at a fresh FIFO, copied onto ``out`` by a :class:`_PipeDrain`.
+def _blueprint_chunks(blueprint: rrb.Blueprint) -> tuple[Chunk, ...]:
+    """The chunks Rerun's blueprint stream holds once ``blueprint`` is logged to it (its
+    views, containers and panels), read back from a temporary file."""
+    memory = rrb.api.create_in_memory_blueprint(application_id=APPLICATION_ID, blueprint=blueprint)
+    with tempfile.TemporaryDirectory(prefix="rerun-blueprint-") as folder:
+        path = os.path.join(folder, "blueprint.rrd")
+        with open(path, "wb") as out:
+            out.write(memory.storage.drain_as_bytes())
+        reader = RrdReader(path)
+        (store,) = reader.blueprints()
+        return tuple(reader.stream(store=store).collect().stream())
+
+
+def _blueprint_storage(chunks: Sequence[Chunk]) -> rerun_bindings.PyMemorySinkStorage:
+    """A new blueprint stream holding ``chunks``, as ``save`` takes a default blueprint.
+
+    What ``rr.save`` does with a blueprint object, less its logging: a sink drains its
+    blueprint stream, so each recording needs a stream of its own, but the chunks can be the
+    same. Building and logging the blueprint takes 7 ms, sending its chunks 1 ms.
+    """
+    stream = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
+        application_id=APPLICATION_ID, make_default=False, make_thread_default=False, default_enabled=True))
+    rr.send_chunks(chunks, recording=stream)
+    return stream.memory_recording().storage
+
+
+def _open_sink(rec: rr.RecordingStream, blueprint: Sequence[Chunk], out: BinaryIO) -> _PipeDrain:
+    """Point ``rec``'s file sink, with the default blueprint made of ``blueprint``'s chunks, at
+    a fresh FIFO, copied onto ``out`` by a :class:`_PipeDrain`.
 
     The drain runs before the sink opens the FIFO: ``save`` writes the blueprint before it
     returns, and a blueprint larger than the pipe's buffer (64 KiB) would block it otherwise.
     The FIFO lives in a private temporary folder that is removed before this returns: the
     sink opens its end synchronously in ``save``, after which the pipe needs no name.
     """
+    storage = _blueprint_storage(blueprint)
     folder = tempfile.mkdtemp(prefix="rerun-sink-")
     try:
         fifo = os.path.join(folder, "sink.rrd")
@@ -596,7 +624,8 @@ def _open_sink(rec: rr.RecordingStream, blueprint: rrb.Blueprint, out: BinaryIO)
         # Non-blocking, so the open does not wait for a writer; the drain polls before reading.
         drain = _PipeDrain(os.open(fifo, os.O_RDONLY | os.O_NONBLOCK), out)
         try:
-            rec.save(fifo, blueprint)
+            # rr.save(fifo, blueprint), with the blueprint's stream made above
+            rerun_bindings.save(path=fifo, default_blueprint=storage, recording=rec.to_native(), write_footer=True)
         except BaseException:
             drain.discard()
             drain.finish(FLUSH_TIMEOUT_S)
@@ -604,7 +633,6 @@ def _open_sink(rec: rr.RecordingStream, blueprint: rrb.Blueprint, out: BinaryIO)
         return drain
     finally:
         shutil.rmtree(folder, ignore_errors=True)
-
 
 
 def rerun_executable() -> str:
@@ -778,6 +806,11 @@ class _Step:
     particles: tuple[np.ndarray, np.ndarray] | None  # the population in the box and its costs
 
 
+#: The default blueprints' chunks made in this process, by their recorder's class (its
+#: ``_blueprint``), gains, bounds and saturation.
+_BLUEPRINTS: dict[tuple[Any, ...], tuple[Chunk, ...]] = {}
+
+
 class JobRecorder:
     """Stream one tuning job into a Rerun ``.rrd`` file, written atomically (and, optionally,
     live to a viewer).
@@ -875,10 +908,12 @@ class JobRecorder:
             # to an offline analysis; the meaningful timelines are iteration and sim_time.
             self._rec.set_log_time_enabled(False)
             self._rec.set_log_tick_enabled(False)
-            blueprint = self._blueprint()
-            self._drain = _open_sink(self._rec, blueprint, self._out)
+            key = (type(self)._blueprint, tuple(self.gain_names), self.bounds.tobytes(), self.u_max)
+            if key not in _BLUEPRINTS:
+                _BLUEPRINTS[key] = _blueprint_chunks(self._blueprint())
+            self._drain = _open_sink(self._rec, _BLUEPRINTS[key], self._out)
             if live:
-                self._live = _open_live(live, blueprint, rid, recording_name)
+                self._live = _open_live(live, self._blueprint(), rid, recording_name)
             self._rec.send_recording_name(recording_name)
             self._log_static()
         except BaseException as exc:
@@ -888,6 +923,8 @@ class JobRecorder:
             raise
 
     def _blueprint(self) -> rrb.Blueprint:
+        """The recording's default blueprint, made of the recorder's class, gains, bounds and
+        saturation only: its chunks are kept for the next recorder of the same."""
         return default_blueprint(self.gain_names, u_max=self.u_max)
 
     # -- context manager -------------------------------------------------------------------

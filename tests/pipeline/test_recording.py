@@ -6,9 +6,11 @@ and cut-short files."""
 
 from __future__ import annotations
 
+import collections
 import errno
 import io
 import os
+import re
 import shutil
 import socket
 import subprocess
@@ -495,6 +497,34 @@ def test_recording_metadata_and_blueprint(tmp_path):
     # the control plot's range shows the limits: +-1.25 u_max
     axes = [c["ScalarAxis:range"] for c in _blueprint(path).values() if "ScalarAxis:range" in c]
     assert [[-1.25 * U_MAX, 1.25 * U_MAX]] in axes
+
+
+def _blueprint_content(path) -> collections.Counter:
+    """:func:`_blueprint` without the random ids of its views and containers: each entity's
+    components, the ids in their paths masked, those that hold ids (a container's contents,
+    a tab, the viewport's root) left out."""
+    ids = {"ContainerBlueprint:contents", "ContainerBlueprint:active_tab", "ViewportBlueprint:root_container"}
+    return collections.Counter((re.sub(r"[0-9a-f]{8}(-[0-9a-f]{4}){3}-[0-9a-f]{12}", "<id>", entity), name, str(value))
+                               for entity, components in _blueprint(path).items()
+                               for name, value in components.items() if name not in ids)
+
+
+def test_each_recording_has_the_blueprint_rerun_saves_also_when_it_was_made_for_an_earlier_one(tmp_path):
+    # a process makes a blueprint's chunks once (for the first recording of the same gains,
+    # bounds and saturation) and sends them again to each later one
+    for k, u_max in enumerate([U_MAX, U_MAX, 2 * U_MAX]):
+        path = tmp_path / f"{k}.rrd"
+        with JobRecorder(path, recording_name=f"job{k}", gain_names=GAINS, bounds=BOUNDS, u_max=u_max) as rec:
+            rec.log_trajectory(_trajectory(100))
+        saved = tmp_path / f"saved{k}.rrd"
+        stream = rr.RecordingStream(APPLICATION_ID)
+        stream.save(saved, default_blueprint(GAINS, u_max=u_max))
+        stream.disconnect()
+        assert _blueprint_content(path) == _blueprint_content(saved)
+        assert [[-1.25 * u_max, 1.25 * u_max]] in [c["ScalarAxis:range"] for c in _blueprint(path).values()
+                                                   if "ScalarAxis:range" in c]
+        assert read_recording(path)[TRAJECTORY_ENTITY].shape[0] > 0
+    assert _blueprint(tmp_path / "0.rrd") == _blueprint(tmp_path / "1.rrd")
 
 
 def test_non_finite_costs_logged_as_nan(tmp_path):

@@ -101,6 +101,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import errno
+import itertools
 import json
 import logging
 import math
@@ -266,13 +267,16 @@ def _number(value: float) -> str:
     return format(float(value), ",.6g")
 
 
-def cost_colors(costs: np.ndarray) -> np.ndarray:
+def cost_colors(costs: np.ndarray, lengths: Sequence[int] | None = None) -> np.ndarray:
     """Map costs to RGB colours on a log scale.
 
     Parameters
     ----------
     costs : numpy.ndarray
         Shape ``(n,)`` costs (SSE, cm^2); may contain ``inf``/``nan`` for diverged runs.
+    lengths : Sequence[int], optional
+        The sizes of consecutive populations in ``costs`` (summing to ``n``), each coloured
+        on its own ramp; by default one population.
 
     Returns
     -------
@@ -281,15 +285,20 @@ def cost_colors(costs: np.ndarray) -> np.ndarray:
         population) through purple to vermillion (the highest), normalised within the
         population so the ramp always spans the current spread; non-finite costs are grey.
     """
-    costs = np.asarray(costs, dtype=float)
+    costs = np.asarray(costs, dtype=float).reshape(-1)
+    population = np.repeat(np.arange(len(lengths)), lengths) if lengths is not None else np.zeros(costs.size, int)
     colors = np.tile(_DIVERGED_RGB, (costs.size, 1))
     finite = np.isfinite(costs)
     if not finite.any():
         return colors
     # Log of a non-negative SSE; the floor keeps a zero cost finite.
     logc = np.log10(np.maximum(costs[finite], 1e-300))
-    span = logc.max() - logc.min()
-    frac = (logc - logc.min()) / span if span > 0 else np.zeros_like(logc)
+    which = population[finite]
+    low, high = np.full(population.max(initial=0) + 1, np.inf), np.full(population.max(initial=0) + 1, -np.inf)
+    np.minimum.at(low, which, logc)
+    np.maximum.at(high, which, logc)
+    span = (high - low)[which]
+    frac = np.divide(logc - low[which], span, out=np.zeros_like(logc), where=span > 0)
     pos = frac * (len(_RAMP) - 1)
     lo = np.floor(pos).astype(int).clip(0, len(_RAMP) - 2)
     w = (pos - lo)[:, None]
@@ -809,6 +818,9 @@ class _Step:
 #: The default blueprints' chunks made in this process, by their recorder's class (its
 #: ``_blueprint``), gains, bounds and saturation.
 _BLUEPRINTS: dict[tuple[Any, ...], tuple[Chunk, ...]] = {}
+#: The static entities of :meth:`JobRecorder._styling_and_frames` made in this process, by
+#: their gains, bounds and saturation (building their archetypes is most of logging them).
+_STATIC: dict[tuple[Any, ...], list[tuple[str, tuple[Any, ...]]]] = {}
 
 
 class JobRecorder:
@@ -987,26 +999,11 @@ class JobRecorder:
     def _log_static(self) -> None:
         """Series styling, the gain planes' frames and the job's identity: static, so they
         apply on every timeline."""
-        labels, colors = zip(*TRAJECTORY_SERIES.values(), strict=True)
-        # Min/max aggregation: a pixel column of the plot spans the extremes of its samples
-        # (the viewer's default averages them, which hid the peaks and the saturation).
-        self._log(TRAJECTORY_ENTITY, rr.SeriesLines(
-            names=list(labels), colors=list(colors),
-            widths=[1.0 if key == "u_demand" else 1.5 for key in TRAJECTORY_SERIES],
-            aggregation_policy=rr.components.AggregationPolicy.MinMax), static=True)
-        if self.u_max is not None:
-            self._log(U_LIMITS_ENTITY, rr.SeriesLines(
-                names=[f"+u_max = {self.u_max:g} V", f"-u_max = {-self.u_max:g} V"], colors=[GREY, GREY],
-                widths=[1.0, 1.0], visible_series=[True, True]), static=True)
-        names, colors, widths = zip(*LOG_COST_SERIES, strict=True)
-        self._log(LOG_COST_ENTITY, rr.SeriesLines(names=[f"log10 {n} SSE" for n in names], colors=list(colors),
-                                                  widths=list(widths)), static=True)
-        self._log(GAIN_FRACTION_ENTITY, rr.SeriesLines(
-            names=[f"{g} in [{_number(lo)}, {_number(hi)}]" for g, (lo, hi) in zip(self.gain_names, self.bounds)],
-            colors=[_GAIN_COLORS[i % len(_GAIN_COLORS)] for i in range(len(self.gain_names))],
-            widths=2.0), static=True)
-        for pair in self._pairs:
-            self._log_plane_frame(pair)
+        key = (tuple(self.gain_names), self.bounds.tobytes(), self.u_max)
+        if key not in _STATIC:
+            _STATIC[key] = self._styling_and_frames()
+        for entity, archetypes in _STATIC[key]:
+            self._log(entity, *archetypes, static=True)
         # The name is the recording's own. The config as one JSON field (a field costs about
         # 0.5 kB of schema, and the config has 40-odd leaves; the document has it a line a
         # key), in a property of its own named to sort after job and result: the viewer's
@@ -1020,11 +1017,35 @@ class JobRecorder:
         self._log(JOB_ENTITY, rr.TextDocument(job_document(self.job, None, self.gain_names, self.bounds),
                                               media_type=rr.MediaType.MARKDOWN), static=True, file=False)
 
-    def _log_plane_frame(self, pair: tuple[int, int]) -> None:
+    def _styling_and_frames(self) -> list[tuple[str, tuple[Any, ...]]]:
+        """The static entities made of the gains, bounds and saturation only, with their
+        archetypes: the series' styling, and each gain plane's flip and frame."""
+        labels, colors = zip(*TRAJECTORY_SERIES.values(), strict=True)
+        # Min/max aggregation: a pixel column of the plot spans the extremes of its samples
+        # (the viewer's default averages them, which hid the peaks and the saturation).
+        entities: list[tuple[str, tuple[Any, ...]]] = [(TRAJECTORY_ENTITY, (rr.SeriesLines(
+            names=list(labels), colors=list(colors),
+            widths=[1.0 if key == "u_demand" else 1.5 for key in TRAJECTORY_SERIES],
+            aggregation_policy=rr.components.AggregationPolicy.MinMax),))]
+        if self.u_max is not None:
+            entities.append((U_LIMITS_ENTITY, (rr.SeriesLines(
+                names=[f"+u_max = {self.u_max:g} V", f"-u_max = {-self.u_max:g} V"], colors=[GREY, GREY],
+                widths=[1.0, 1.0], visible_series=[True, True]),)))
+        names, colors, widths = zip(*LOG_COST_SERIES, strict=True)
+        entities.append((LOG_COST_ENTITY, (rr.SeriesLines(
+            names=[f"log10 {n} SSE" for n in names], colors=list(colors), widths=list(widths)),)))
+        entities.append((GAIN_FRACTION_ENTITY, (rr.SeriesLines(
+            names=[f"{g} in [{_number(lo)}, {_number(hi)}]" for g, (lo, hi) in zip(self.gain_names, self.bounds)],
+            colors=[_GAIN_COLORS[i % len(_GAIN_COLORS)] for i in range(len(self.gain_names))],
+            widths=2.0),)))
+        for pair in self._pairs:
+            entities.extend(self._plane_frame(pair))
+        return entities
+
+    def _plane_frame(self, pair: tuple[int, int]) -> list[tuple[str, tuple[Any, ...]]]:
         """A gain plane's flip (larger gains up), and its frame: the unit square, a light
         grid, ticks, and the real gain values at the ticks (one entity, one chunk)."""
         plane = _plane_entity(self.gain_names, pair)
-        self._log(plane, rr.Transform3D(translation=[0.0, 1.0, 0.0], scale=[1.0, -1.0, 1.0]), static=True)
         square = [[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]
         ticks = [[[f, 0], [f, -0.02]] for f in _TICKS] + [[[0, f], [-0.02, f]] for f in _TICKS]
         grid = [[[f, 0], [f, 1]] for f in _TICKS[1:-1]] + [[[0, f], [1, f]] for f in _TICKS[1:-1]]
@@ -1035,12 +1056,13 @@ class JobRecorder:
         positions = [[f, -0.03] for f in _TICKS] + [[-0.085, f + 0.02] for f in _TICKS]
         labels = [f"{self.gain_names[g]}={_number(v)}" if i in (0, len(_TICKS) - 1) else _number(v)
                   for g, column in zip(pair, values) for i, v in enumerate(column)]
-        self._log(
-            f"{plane}/frame",
-            rr.LineStrips2D([square, *ticks, *grid], colors=[GREY] * (1 + len(ticks)) + [_GRID_RGB] * len(grid),
-                            radii=[_LINE_RADIUS] * (1 + len(ticks)) + [_GRID_RADIUS] * len(grid), draw_order=0.0),
-            rr.Points2D(positions, labels=labels, show_labels=True, radii=0.0, colors=GREY),
-            static=True)
+        return [(plane, (rr.Transform3D(translation=[0.0, 1.0, 0.0], scale=[1.0, -1.0, 1.0]),)),
+                (f"{plane}/frame", (
+                    rr.LineStrips2D([square, *ticks, *grid],
+                                    colors=[GREY] * (1 + len(ticks)) + [_GRID_RGB] * len(grid),
+                                    radii=[_LINE_RADIUS] * (1 + len(ticks)) + [_GRID_RADIUS] * len(grid),
+                                    draw_order=0.0),
+                    rr.Points2D(positions, labels=labels, show_labels=True, radii=0.0, colors=GREY)))]
 
     def log_iteration(
         self, iteration: int, positions: np.ndarray, costs: np.ndarray, best_cost: float,
@@ -1144,14 +1166,15 @@ class JobRecorder:
             costs = np.concatenate([s.particles[1] for s in with_particles])
             lengths = [len(s.particles[1]) for s in with_particles]
             frac = self._fractions(pts)
-            colors = np.concatenate([cost_colors(s.particles[1]) for s in with_particles])  # per population
-            n = len(with_particles)
-            # each value formatted once, not once per plane it appears in
-            gains_text = [[_number(v) for v in p] for p in pts]
-            costs_text = [format(c, ".6g") for c in costs]
+            colors = cost_colors(costs, lengths)  # per population
+            n, d = len(with_particles), len(self.gain_names)
+            # each value formatted once (as _number does), not once per plane it appears in
+            gains_text = list(map(format, pts.reshape(-1).tolist(), itertools.repeat(",.6g")))
+            costs_text = list(map(format, costs.tolist(), itertools.repeat(".6g")))
             for a, b in self._pairs:
                 ga, gb = self.gain_names[a], self.gain_names[b]
-                labels = [f"{ga}={g[a]}, {gb}={g[b]}, SSE={c}" for g, c in zip(gains_text, costs_text)]
+                labels = [f"{ga}={x}, {gb}={y}, SSE={c}"
+                          for x, y, c in zip(gains_text[a::d], gains_text[b::d], costs_text)]
                 self._send_columns(_plane_entity(self.gain_names, (a, b)), at_particles, [
                     *rr.Points2D.columns(positions=frac[:, [a, b]], colors=colors, labels=labels).partition(lengths),
                     *rr.Points2D.columns(radii=[_PARTICLE_RADIUS] * n, show_labels=[False] * n,

@@ -430,6 +430,15 @@ def test_gain_colours_and_labels():
     assert recording._number(82031.69592) == "82,031.7" and recording._number(0.0) == "0"
 
 
+def test_each_population_has_a_ramp_of_its_own():
+    blue, purple, red, grey = (list(c) for c in (recording.BLUE, recording.PURPLE, recording.VERMILLION,
+                                                 recording.GREY))
+    populations = [[1.0, 100.0, 10.0], [], [5.0], [np.inf, np.nan], [1e3, np.inf, 1e5, 1e4]]
+    colors = recording.cost_colors(np.concatenate(populations), [len(p) for p in populations])
+    assert colors.tolist() == [blue, red, purple, blue, grey, grey, blue, grey, red, purple]
+    assert colors.tolist() == np.concatenate([recording.cost_colors(np.array(p)) for p in populations]).tolist()
+
+
 def _contrast(a, b) -> float:
     """WCAG contrast ratio of two sRGB colours."""
     def luminance(c):

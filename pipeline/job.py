@@ -335,14 +335,17 @@ class _Progress:
         self.history: list[float] = []
 
     def count(self, status: np.ndarray, cost: np.ndarray) -> None:
-        names, counts = np.unique(status, return_counts=True)
-        for code, n in zip(names, counts):
+        # the integrator's codes are small and non-negative: a bincount, not np.unique's sort
+        for code in np.flatnonzero(counts := np.bincount(status.reshape(-1))):
             name = STATUS_NAMES.get(int(code), f"status {int(code)}")
-            self.solver_status[name] = self.solver_status.get(name, 0) + int(n)
-        nonfinite = int(np.sum(~np.isfinite(cost) & np.all(status.reshape(cost.size, -1) == OK, axis=1)))
+            self.solver_status[name] = self.solver_status.get(name, 0) + int(counts[code])
+        failed = ~np.isfinite(cost)
+        if not failed.any():
+            return
+        nonfinite = int(np.count_nonzero(failed & np.all(status.reshape(cost.size, -1) == OK, axis=1)))
         if nonfinite:
             self.solver_status["non-finite cost"] = self.solver_status.get("non-finite cost", 0) + nonfinite
-        self.diverged += int(np.sum(~np.isfinite(cost)))
+        self.diverged += int(np.count_nonzero(failed))
 
     def iteration(self, nfev: int, best: float) -> None:
         self.nfev = nfev

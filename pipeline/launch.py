@@ -25,14 +25,17 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
 import importlib
 import os
 import pickle
 import sys
+import tempfile
 import time
 import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from hydra._internal.config_loader_impl import ConfigLoaderImpl, get_overrides_dirname
@@ -78,6 +81,13 @@ class _Composition(_Copier):
     def __init__(self, config: DictConfig) -> None:
         super().__init__(config)
         self._task: _Copier | None = None
+
+    @classmethod
+    def unpickled(cls, pickled: bytes) -> _Composition:
+        """The composition that was pickled to ``pickled`` (:attr:`pickled` of another)."""
+        composition = cls.__new__(cls)
+        composition.config, composition.pickled, composition._task = pickle.loads(pickled), pickled, None
+        return composition
 
     def task_copy(self, config: DictConfig, values: Sequence[Override]) -> DictConfig:
         """:func:`pipeline.worker_job.masked_task_config` of ``config``, a copy of this
@@ -133,17 +143,27 @@ class SweepConfigLoader(ConfigLoaderImpl):
     fails as it always has. Defined here, in an importable module, so that the workers can
     unpickle it.
 
+    The workers of a launch on one machine also share their compositions through the folder
+    ``shared``: a worker that needs a set of group choices another worker composed first
+    unpickles that one (2 ms instead of 0.2 s). The workers of a sweep move from one set to the
+    next at about the same time, so most sets are then composed once on the machine, not once
+    in each worker.
+
     Parameters
     ----------
     config_search_path
         Where Hydra looks for configs (the launching process's loader's).
     launch
         A name unique to the launch.
+    shared
+        A folder only this user can write in, for the launch alone (the launching process
+        makes it and removes it after the launch), or None: no sharing.
     """
 
-    def __init__(self, config_search_path: ConfigSearchPath, launch: str) -> None:
+    def __init__(self, config_search_path: ConfigSearchPath, launch: str, shared: str | None = None) -> None:
         super().__init__(config_search_path=config_search_path)
         self.launch = launch
+        self.shared = shared
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         # unpickled in a worker, with the job it is to compose, before the job starts
@@ -151,12 +171,35 @@ class SweepConfigLoader(ConfigLoaderImpl):
         _keep_plugins_across_jobs()
 
     @classmethod
-    def of(cls, loader: Any) -> Any:
+    def of(cls, loader: Any, shared: str | None = None) -> Any:
         """A :class:`SweepConfigLoader` for a new launch in place of Hydra's ``loader``
-        (``loader`` itself if it is not Hydra's own kind)."""
+        (``loader`` itself if it is not Hydra's own kind), sharing its compositions through
+        ``shared``."""
         if type(loader) is not ConfigLoaderImpl and not isinstance(loader, cls):
             return loader
-        return cls(loader.config_search_path, launch=uuid.uuid4().hex)
+        return cls(loader.config_search_path, launch=uuid.uuid4().hex, shared=shared)
+
+    def _shared_path(self, key: tuple[Any, ...]) -> Path | None:
+        if self.shared is None:
+            return None
+        return Path(self.shared) / f"{hashlib.sha256(repr(key).encode()).hexdigest()}.pickle"
+
+    def _composed(self, key: tuple[Any, ...]) -> _Composition:
+        """The composition of ``key`` (config name, overrides composed): the one another
+        worker of the launch shared, or one composed here (and shared)."""
+        path = self._shared_path(key)
+        if path is not None:
+            with contextlib.suppress(Exception):  # none there yet, or not one this worker can use
+                return _Composition.unpickled(path.read_bytes())
+        composition = _Composition(self.load_configuration(config_name=key[0], overrides=list(key[1]),
+                                                           run_mode=RunMode.RUN))
+        if path is not None and composition.pickled is not None:
+            # sharing is an optimisation: a folder that is gone or full leaves the job as it is
+            with contextlib.suppress(OSError):
+                partial = path.with_suffix(f".{os.getpid()}.tmp")
+                partial.write_bytes(composition.pickled)
+                os.replace(partial, path)
+        return composition
 
     def load_sweep_config(self, master_config: DictConfig, sweep_overrides: list[str]) -> DictConfig:
         """The config of one job of the sweep, as :meth:`ConfigLoaderImpl.load_sweep_config`."""
@@ -188,8 +231,7 @@ class SweepConfigLoader(ConfigLoaderImpl):
         composed, values = split_overrides(parsed, is_group=cache.repositories[where].group_exists)
         key = (config_name, tuple(o.input_line for o in composed))
         if key not in cache.composed:
-            cache.composed[key] = _Composition(self.load_configuration(
-                config_name=config_name, overrides=list(key[1]), run_mode=RunMode.RUN))
+            cache.composed[key] = self._composed(key)
         composition = cache.composed[key]
         cfg = composition.copy()
         ConfigLoaderImpl._apply_overrides_to_config(values, cfg)
@@ -469,9 +511,12 @@ def _sweep_config_loader() -> Iterator[None]:
         return
     setup = launcher.setup
 
+    # the workers' shared compositions (mode 0700: only this user's processes write there)
+    shared = tempfile.TemporaryDirectory(prefix="eha-compositions-", ignore_cleanup_errors=True)
+
     def setup_with_sweep_loader(self: Any, *, hydra_context: HydraContext, task_function: Any,
                                 config: DictConfig) -> None:
-        context = HydraContext(config_loader=SweepConfigLoader.of(hydra_context.config_loader),
+        context = HydraContext(config_loader=SweepConfigLoader.of(hydra_context.config_loader, shared.name),
                                callbacks=hydra_context.callbacks)
         setup(self, hydra_context=context, task_function=task_function, config=config)
         wait_for_kernels()  # Hydra's launch is next
@@ -486,6 +531,7 @@ def _sweep_config_loader() -> Iterator[None]:
     finally:
         launcher.setup = setup
         core.execute_job, core.delayed = hydras_execute_job, hydras_delayed
+        shared.cleanup()
 
 
 def _delayed_with_launch_arguments(delayed: Callable[[Callable[..., Any]], Callable[..., Any]]

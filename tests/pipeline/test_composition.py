@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import pickle
 import random
 from pathlib import Path
 
@@ -160,6 +161,44 @@ def test_the_workers_loader_gives_the_config_hydras_own_gives(args, monkeypatch)
             assert OmegaConf.is_struct(got) and not OmegaConf.is_readonly(got.hydra)
             assert list(got.hydra.overrides.task) == list(overrides)
         assert fallbacks == []
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def test_a_worker_takes_the_compositions_another_worker_of_the_launch_shared(tmp_path, monkeypatch):
+    register_schemas()
+    monkeypatch.setenv("EHA_SWEEP_PID", "12345")
+    composed = []
+    load_configuration = launch.SweepConfigLoader.load_configuration
+
+    def counted(self, *args, **kwargs):
+        composed.append(kwargs.get("overrides"))
+        return load_configuration(self, *args, **kwargs)
+
+    monkeypatch.setattr(launch.SweepConfigLoader, "load_configuration", counted)
+    try:
+        hydras, master, jobs = _master_and_jobs(["experiment=table2", "seed=0"])
+        first = launch.SweepConfigLoader.of(hydras, str(tmp_path))
+        jobs = _sample(jobs, 6)
+        for overrides in jobs:
+            first.load_sweep_config(master, list(overrides))
+        groups = len(launch._CACHE.composed)
+        assert len(composed) == groups > 1 and len(list(tmp_path.glob("*.pickle"))) == groups
+        # another worker of the launch: the same loader unpickled, a cache of its own
+        monkeypatch.setattr(launch, "_CACHE", launch._WorkerCache())
+        second = pickle.loads(pickle.dumps(first))
+        for idx, overrides in enumerate(jobs):
+            expected = hydras.load_sweep_config(master, list(overrides))
+            assert _as_launched(second.load_sweep_config(master, list(overrides)), idx) == _as_launched(expected, idx)
+        assert len(composed) == groups  # nothing composed again
+        # a shared file it cannot read: it composes that one itself
+        monkeypatch.setattr(launch, "_CACHE", launch._WorkerCache())
+        for path in tmp_path.glob("*.pickle"):
+            path.write_bytes(b"not a pickle")
+        third = pickle.loads(pickle.dumps(first))
+        got = third.load_sweep_config(master, list(jobs[0]))
+        assert _as_launched(got, 0) == _as_launched(hydras.load_sweep_config(master, list(jobs[0])), 0)
+        assert len(composed) == groups + 1
     finally:
         GlobalHydra.instance().clear()
 

@@ -357,3 +357,25 @@ def test_the_joblib_launcher_waits_for_the_kernels_before_it_launches(monkeypatc
                        config=None)
     joblib().setup(hydra_context=HydraContext(config_loader=None, callbacks=None), task_function=None, config=None)
     assert waits == ["waited"]
+
+
+def test_the_workers_share_compositions_in_a_private_folder_for_the_launch_only(monkeypatch):
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+    from hydra._internal.utils import create_config_search_path
+    from hydra.core.plugins import Plugins
+    from hydra.types import HydraContext
+
+    joblib = Plugins.instance().class_name_to_class[launch.JOBLIB_LAUNCHER]
+    loaders = []
+    monkeypatch.setattr(joblib, "setup",
+                        lambda self, *, hydra_context, **kw: loaders.append(hydra_context.config_loader))
+    hydras = ConfigLoaderImpl(config_search_path=create_config_search_path(None))
+    with launch.planned_sweep(Plan("run", True, (), Path("."))):
+        joblib().setup(hydra_context=HydraContext(config_loader=hydras, callbacks=None), task_function=None,
+                       config=None)
+        [loader] = loaders
+        shared = Path(loader.shared)
+        assert isinstance(loader, launch.SweepConfigLoader) and shared.is_dir()
+        assert shared.stat().st_mode & 0o777 == 0o700
+        (shared / "a.pickle").write_bytes(b"a composition")
+    assert not shared.exists()

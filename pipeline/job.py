@@ -21,7 +21,7 @@ import eha
 from eha.integrator import OK, STATUS_NAMES
 from eha.optim import minimize
 
-from .config import algo_options, build_controller, build_ensemble, build_scenario, config_hash, job_config
+from .config import algo_options, build_controller, build_ensemble, build_scenario, hash_job_config, job_config
 from . import isolation, limits
 from .io import StorageError, atomic_path, atomic_write_json, clean_stale_temps, is_storage_error, storage_message
 from .locks import FolderLock
@@ -39,7 +39,10 @@ class AllDiverged(RuntimeError):
     """Every evaluated gain set diverged: there is no best run to report."""
 
 
-def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest: str) -> dict[str, Any]:
+def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest: str,
+                 config: dict[str, Any]) -> dict[str, Any]:
+    """What a job's result records of its config: ``config`` (its :func:`job_config`) and its
+    hash ``digest``."""
     return {
         "controller": controller.name,
         "algo": cfg.algo.name,
@@ -52,7 +55,7 @@ def _base_result(cfg: DictConfig, controller: eha.SlidingModeController, digest:
         "gain_names": list(controller.gain_names),
         "version": eha.__version__,
         "config_hash": digest,
-        "config": job_config(cfg),
+        "config": config,
         "scenario": {"duration": float(cfg.duration), "sample_time": float(cfg.sample_time),
                      "reference": cfg.reference.kind},
         "objective": _objective_record(cfg),
@@ -226,7 +229,8 @@ def _run_locked(cfg: DictConfig, job_dir: Path, lock: FolderLock) -> dict[str, A
                  ", ".join(p.name for p in removed))
     scenario = build_scenario(cfg)
     controller = build_controller(cfg)
-    digest = config_hash(cfg)
+    config = job_config(cfg)  # once: the hash is of this dict, and the result records it
+    digest = hash_job_config(config)
     if not cfg.force:
         reused = _reuse(cfg, job_dir, digest, scenario, controller)
         if reused is not None:
@@ -235,7 +239,7 @@ def _run_locked(cfg: DictConfig, job_dir: Path, lock: FolderLock) -> dict[str, A
     if free is not None and free < need:
         raise StorageError(f"no space left for a job in {job_dir}: {free / 2**20:.1f} MiB free, "
                            f"a job writes about {need / 2**20:.1f} MiB")
-    return _run_attempts(cfg, job_dir, digest, scenario, controller, lock)
+    return _run_attempts(cfg, job_dir, digest, config, scenario, controller, lock)
 
 
 def _fatal_exit(exc: BaseException, send, job_dir: Path) -> int | None:
@@ -260,8 +264,8 @@ def _raise_fatal(outcome: isolation.ChildOutcome, job_dir: Path, interrupted: st
         raise KeyboardInterrupt(f"{interrupted} {job_dir}")
 
 
-def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Scenario,
-                  controller: eha.SlidingModeController, lock: FolderLock) -> dict[str, Any]:
+def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, config: dict[str, Any],
+                  scenario: eha.Scenario, controller: eha.SlidingModeController, lock: FolderLock) -> dict[str, Any]:
     isolate = bool(cfg.runner.isolate) and isolation.fork_available()
     if isolate:
         _import_first_use_modules(str(cfg.algo.name))
@@ -274,7 +278,7 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Sce
     for attempt in range(1, retries + 2):
         def work(send) -> int:
             _configure_logging(logging_setup)
-            return _compute(cfg, job_dir, digest, scenario, controller, send, attempt, started, killed)
+            return _compute(cfg, job_dir, digest, config, scenario, controller, send, attempt, started, killed)
 
         # in this worker's reused child (a signal still ends that job only), replaced once
         # the worker holds kernels the child was forked without
@@ -295,7 +299,7 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Sce
                 continue
         else:
             reason = f"the job process exited with status {outcome.exit_code}"
-        result = _base_result(cfg, controller, digest) | _failure(
+        result = _base_result(cfg, controller, digest, config) | _failure(
             f"{'Killed' if outcome.signal else 'JobProcessError'}: {reason}", last)
         result |= {"attempts": attempt, "signal": outcome.signal_name,
                    "peak_memory_bytes": outcome.max_rss_bytes or None,
@@ -357,15 +361,15 @@ class _Progress:
                 "history": [v if math.isfinite(v) else None for v in self.history]}
 
 
-def _compute(cfg: DictConfig, job_dir: Path, digest: str, scenario: eha.Scenario,
-             controller: eha.SlidingModeController, send, attempt: int, started: float,
-             earlier: list[str]) -> int:
+def _compute(cfg: DictConfig, job_dir: Path, digest: str, config: dict[str, Any],
+             scenario: eha.Scenario, controller: eha.SlidingModeController, send, attempt: int,
+             started: float, earlier: list[str]) -> int:
     """The job's work (in the forked child): tune, score, write. Returns the exit status.
 
     ``earlier`` holds why earlier attempts ended (recorded as ``attempt_errors``)."""
     progress = _Progress(send)
     clock = Stopwatch()
-    result = _base_result(cfg, controller, digest)
+    result = _base_result(cfg, controller, digest, config)
     if earlier:
         result["attempt_errors"] = list(earlier)
     try:

@@ -7,13 +7,15 @@ crash cannot leave an empty file in place of a good one either.
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import errno
 import json
 import os
 import tempfile
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 
 def _current_umask() -> int:
@@ -37,12 +39,13 @@ def clean_stale_temps(job_dir: Path) -> list[Path]:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike[str], *, finish: Finisher | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only on success.
 
     The temporary file lives in the same folder so that the final ``os.replace`` is an
     atomic rename on POSIX file systems. On an exception the temporary file is removed and
-    ``path`` is left as it was.
+    ``path`` is left as it was. With ``finish``, the last steps (``fsync``, rename) run in its
+    thread instead, after the block: ``path`` is in place once :meth:`Finisher.wait` returns.
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -51,6 +54,19 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     tmp = Path(tmp_name)
     try:
         yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if finish is None:
+        _move_into_place(tmp, target)
+    else:
+        finish.submit(_move_into_place, tmp, target)
+
+
+def _move_into_place(tmp: Path, target: Path) -> None:
+    """``tmp`` onto ``target``: on the disk first, with the permissions a plain open() gives;
+    ``tmp`` removed if that fails."""
+    try:
         _fsync(tmp)
         # mkstemp creates 0600 files; give the result the permissions a plain open() would
         os.chmod(tmp, 0o666 & ~_UMASK)
@@ -58,6 +74,39 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+class Finisher:
+    """The last steps of a job's atomic writes (:func:`atomic_path`'s ``fsync`` and rename),
+    done one after the other in a thread of their own while the job goes on.
+
+    An ``fsync`` waits for the disk (0.8 ms a file here, 0.1 ms of it on the processor): the
+    job's artefacts reach it while the job scores its result, instead of before. Call
+    :meth:`wait` before anything that needs the files in place (their checksums, the result
+    that names them); it raises the first error of those steps.
+    """
+
+    def __init__(self) -> None:
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="finish-writes")
+        self._pending: list[concurrent.futures.Future[None]] = []
+
+    def submit(self, step: Callable[..., None], *args: Any) -> None:
+        self._pending.append(self._pool.submit(step, *args))
+
+    def wait(self) -> None:
+        """Wait for every step submitted so far; raise the first one's error, if any."""
+        pending, self._pending = self._pending, []
+        errors = [exc for future in pending if (exc := future.exception()) is not None]
+        if errors:
+            raise errors[0]
+
+    def __enter__(self) -> Finisher:
+        return self
+
+    def __exit__(self, *exc_info: Any) -> None:
+        """Wait for the steps (their errors are the caller's only through :meth:`wait`) and end
+        the thread."""
+        self._pool.shutdown(wait=True)
 
 
 def _fsync(path: Path) -> None:

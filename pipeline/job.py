@@ -23,7 +23,8 @@ from eha.optim import minimize
 
 from .config import algo_options, build_controller, build_ensemble, build_scenario, hash_job_config, job_config
 from . import isolation, limits
-from .io import StorageError, atomic_path, atomic_write_json, clean_stale_temps, is_storage_error, storage_message
+from .io import (Finisher, StorageError, atomic_path, atomic_write_json, clean_stale_temps, is_storage_error,
+                 storage_message)
 from .locks import FolderLock
 from .objective import aggregate
 from .recording import TRAJECTORY_SERIES, JobRecorder, live_url, read_recording, compile_thinning
@@ -372,12 +373,16 @@ def _compute(cfg: DictConfig, job_dir: Path, digest: str, config: dict[str, Any]
     result = _base_result(cfg, controller, digest, config)
     if earlier:
         result["attempt_errors"] = list(earlier)
+    # the artefacts reach the disk and their names while the best gains are validated
+    finish = Finisher()
     try:
-        result |= _tune(cfg, scenario, controller, job_dir, progress, clock, result)
-        with clock.section("validation"):
-            result = _add_validation(result, cfg, scenario, controller, job_dir)
-        with clock.section("checksums"):
-            result["files"] = {name: file_record(job_dir / name) for name in ARTEFACTS}
+        with finish:
+            result |= _tune(cfg, scenario, controller, job_dir, progress, clock, result, finish)
+            with clock.section("validation"):
+                result = _add_validation(result, cfg, scenario, controller, job_dir)
+            with clock.section("checksums"):
+                finish.wait()
+                result["files"] = {name: file_record(job_dir / name) for name in ARTEFACTS}
         wall_time = time.perf_counter() - started
         result |= {"status": "ok", "error": None, "attempts": attempt, "solver_status": progress.solver_status,
                    "wall_time_s": wall_time, "timings_s": clock.breakdown(wall_time), "finished_at": time.time()}
@@ -517,7 +522,8 @@ def _watch_launcher() -> None:
 
 
 def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeController,
-          job_dir: Path, done: _Progress, clock: Stopwatch, base: Mapping[str, Any]) -> dict[str, Any]:
+          job_dir: Path, done: _Progress, clock: Stopwatch, base: Mapping[str, Any],
+          finish: Finisher) -> dict[str, Any]:
     algo, iterations = cfg.algo.name, int(cfg.iterations)
     options = algo_options(cfg)
     if cfg.objective == "nominal":
@@ -544,7 +550,7 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
     with clock.section("recording"):
         recorder = JobRecorder(job_dir / "recording.rrd", recording_name=job_dir.name,
                                gain_names=controller.gain_names, bounds=controller.bounds_array(), job=identity,
-                               u_max=scenario.plant.u_max, live=live_url())
+                               u_max=scenario.plant.u_max, live=live_url(), finish=finish)
     with recorder:
 
         def progress(state) -> None:
@@ -572,7 +578,7 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
                                 nominal_sse=float(traj.sse) if traj.status == "ok" else None, metrics=metrics,
                                 evaluations=int(opt.nfev), diverged=done.diverged,
                                 bound_limited=bound_limited(best_gains, controller.bounds))
-        with clock.section("trajectory_file"), atomic_path(job_dir / "trajectory.parquet") as tmp:
+        with clock.section("trajectory_file"), atomic_path(job_dir / "trajectory.parquet", finish=finish) as tmp:
             write_trajectory(traj.to_pandas(), tmp)
         with clock.section("recording"):
             recorder.close()

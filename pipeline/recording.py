@@ -131,7 +131,7 @@ import rerun.blueprint as rrb
 import rerun_bindings
 from rerun.chunk import Chunk, RrdReader
 
-from pipeline.io import atomic_path
+from pipeline.io import Finisher, atomic_path
 
 __all__ = ["APPLICATION_ID", "LIVE_ENV", "TRAJECTORY_ENTITY", "TRAJECTORY_SERIES", "TRAJECTORY_REL_TOL",
            "JobRecorder", "OptimiserRecord", "RecordingError", "default_blueprint", "job_document",
@@ -861,6 +861,10 @@ class JobRecorder:
     live : str, optional
         A viewer's gRPC URL (``rerun+http://127.0.0.1:9876/proxy``) to stream to as well;
         see :func:`live_url`.
+    finish : pipeline.io.Finisher, optional
+        Where the file's last steps (its ``fsync`` and rename onto ``path``) run once the
+        recorder closes: the file is in place when ``finish.wait()`` returns. By default
+        :meth:`close` does them.
 
     Examples
     --------
@@ -882,6 +886,7 @@ class JobRecorder:
         job: Mapping[str, Any] | None = None,
         u_max: float | None = None,
         live: str | None = None,
+        finish: Finisher | None = None,
     ) -> None:
         self.path = Path(path)
         self.recording_name = recording_name
@@ -904,7 +909,8 @@ class JobRecorder:
         self._closed = False
 
         self._stack = contextlib.ExitStack()
-        self._tmp = self._stack.enter_context(atomic_path(self.path))
+        self._durable_here = finish is None
+        self._tmp = self._stack.enter_context(atomic_path(self.path, finish=finish))
         self._out: BinaryIO | None = None
         self._drain: _PipeDrain | None = None
         self._rec: rr.RecordingStream | None = None
@@ -1331,7 +1337,8 @@ class JobRecorder:
         out, self._out = self._out, None
         try:
             out.flush()
-            os.fsync(out.fileno())
+            if self._durable_here:  # else the finisher's fsync
+                os.fsync(out.fileno())
         except OSError as exc:
             raise OSError(exc.errno, f"{exc.strerror} (writing the recording {self.path})") from exc
         finally:
@@ -1369,7 +1376,8 @@ class JobRecorder:
         self._close_live()
 
     def close(self) -> None:
-        """Flush the stream and atomically move the recording onto ``path``. Idempotent."""
+        """Flush the stream and atomically move the recording onto ``path`` (or hand that to
+        the recorder's ``finish``). Idempotent."""
         if self._closed:
             return
         self._closed = True

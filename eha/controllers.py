@@ -8,9 +8,9 @@ eq. (1)-(3). The tuned gains are always (c1, c2, Q, K).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -98,6 +98,12 @@ class SlidingModeController:
         """Search bounds as a (4, 2) array of [low, high] in gain order."""
         return np.array([self.bounds[g] for g in GAIN_NAMES], dtype=np.float64)
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # pickle's own code cannot pickle the read-only view of the bounds: the constructor,
+        # which makes the view again, from the init fields
+        return _rebuilt, (type(self), {f.name: dict(self.bounds) if f.name == "bounds" else getattr(self, f.name)
+                                       for f in fields(self) if f.init})
+
     def packed(self) -> np.ndarray:
         """Settings in the order the compiled control law unpacks them (all six by position in
         :func:`setting_values` too: a new field goes there as well)."""
@@ -136,6 +142,11 @@ class CSMC(SlidingModeController):
 
 
 CONTROLLERS: dict[str, type[SlidingModeController]] = {"msmc": MSMC, "csmc": CSMC}
+
+
+def _rebuilt(cls: type[SlidingModeController], settings: dict[str, Any]) -> SlidingModeController:
+    """A pickled controller, made again (:meth:`SlidingModeController.__reduce__`)."""
+    return cls(**settings)
 
 
 def make_controller(controller: str | SlidingModeController) -> SlidingModeController:

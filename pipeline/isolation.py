@@ -20,6 +20,7 @@ import contextlib
 import ctypes
 import json
 import os
+import pickle
 import signal
 import socket
 import sys
@@ -288,8 +289,6 @@ class _ReusedChild:
 def _serve(request_fd: int, response_fd: int) -> int:
     """The reused child's loop: run each work sent, until the parent closes the requests.
     Returns the exit status."""
-    import pickle
-
     requests = os.fdopen(request_fd, "rb")
     send = _line_sender(response_fd)
     while True:
@@ -344,15 +343,19 @@ def run_reused(work: Callable[[Callable[[dict[str, Any]], None]], int],
     """:func:`run_forked`, in a child this process forked for an earlier work if it is still
     there and of the same ``generation`` (else in a new one, which stays for the next).
 
-    ``work`` is pickled to the child (with cloudpickle: a closure may be), and runs with this
-    process's environment and working directory. The outcome is :func:`run_forked`'s: the
+    ``work`` is pickled to the child (with pickle, or with cloudpickle where pickle cannot: a
+    closure), and runs with this process's environment and working directory. The outcome is :func:`run_forked`'s: the
     work's exit status, or the signal that ended the child during it; ``max_rss_bytes`` is the
     child's peak memory during this work (over all its works, when a signal ended it).
     """
     global _reused
     from joblib.externals import cloudpickle
 
-    payload = cloudpickle.dumps((work, dict(os.environ), os.getcwd()))
+    request = (work, dict(os.environ), os.getcwd())
+    try:
+        payload = pickle.dumps(request, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError):
+        payload = cloudpickle.dumps(request)
     child = _reused
     if child is not None and (child.parent != os.getpid() or child.generation != generation
                               or child.works >= REUSE_LIMIT or not child.alive()):

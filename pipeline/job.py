@@ -277,10 +277,7 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, config: dict[str,
     started = time.perf_counter()
     killed: list[str] = []
     for attempt in range(1, retries + 2):
-        def work(send) -> int:
-            _configure_logging(logging_setup)
-            return _compute(cfg, job_dir, digest, config, scenario, controller, send, attempt, started, killed)
-
+        work = _Work(cfg, job_dir, digest, config, scenario, controller, attempt, started, killed, logging_setup)
         # in this worker's reused child (a signal still ends that job only), replaced once
         # the worker holds kernels the child was forked without
         outcome = isolation.run(work, isolate=isolate, reuse=True, generation=frozenset(_warm),
@@ -310,6 +307,29 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, config: dict[str,
         _write_failed(job_dir, result)
         return result | {"skipped": False}
     raise AssertionError("unreachable")
+
+
+@dataclasses.dataclass
+class _Work:
+    """An attempt at a job, as its child runs it (``work(send)``): an object of this module,
+    so that it is pickled to a reused child by pickle's own code (a closure needs cloudpickle's,
+    at twice the cost for the job's config)."""
+
+    cfg: DictConfig
+    job_dir: Path
+    digest: str
+    config: dict[str, Any]
+    scenario: eha.Scenario
+    controller: eha.SlidingModeController
+    attempt: int
+    started: float
+    earlier: list[str]
+    logging_setup: tuple[dict[str, Any], Any] | None
+
+    def __call__(self, send) -> int:
+        _configure_logging(self.logging_setup)
+        return _compute(self.cfg, self.job_dir, self.digest, self.config, self.scenario, self.controller, send,
+                        self.attempt, self.started, self.earlier)
 
 
 def _failure(error: str, progress: dict[str, Any]) -> dict[str, Any]:

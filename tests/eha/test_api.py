@@ -103,3 +103,15 @@ def test_a_new_process_reuses_the_compiled_kernels():
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     hits, misses = map(int, out.stdout.split())
     assert hits >= 2 and misses == 0
+
+
+@pytest.mark.parametrize("controller", [eha.MSMC(), eha.CSMC(phi=0.5, load_estimate_factor=0.5, sample_time=0.002)])
+def test_a_controller_pickles_and_comes_back_equal(controller):
+    import pickle
+
+    back = pickle.loads(pickle.dumps(controller, protocol=pickle.HIGHEST_PROTOCOL))
+    assert back == controller and type(back) is type(controller)
+    assert (back.name, back.code) == (controller.name, controller.code)
+    assert dict(back.bounds) == dict(controller.bounds)
+    with pytest.raises(TypeError):
+        back.bounds["c1"] = (0.0, 1.0)  # still read-only

@@ -344,9 +344,10 @@ def run_reused(work: Callable[[Callable[[dict[str, Any]], None]], int],
     there and of the same ``generation`` (else in a new one, which stays for the next).
 
     ``work`` is pickled to the child (with pickle, or with cloudpickle where pickle cannot: a
-    closure), and runs with this process's environment and working directory. The outcome is :func:`run_forked`'s: the
-    work's exit status, or the signal that ended the child during it; ``max_rss_bytes`` is the
-    child's peak memory during this work (over all its works, when a signal ended it).
+    closure), and runs with this process's environment and working directory. The outcome is
+    :func:`run_forked`'s: the work's exit status, or the signal that ended the child during it;
+    ``max_rss_bytes`` is the child's peak memory during this work (over all its works, when a
+    signal ended it).
     """
     global _reused
     from joblib.externals import cloudpickle

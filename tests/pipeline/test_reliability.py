@@ -4,6 +4,7 @@ exit status is right."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -25,8 +26,8 @@ from test_cli import job_dirs, run_cli
 TINY = ["particles=3", "iterations=2", "duration=1.0"]
 # Long enough to be caught mid-run (about 1.5 s a job), short enough for a test.
 SLOWER = ["particles=10", "iterations=30", "duration=2.0"]
-# A tuning that lasts about a second (2000 runs of 2 s), so that a kill 0.3 s into a job lands
-# mid-tuning: SLOWER's 300 runs can be done by then.
+# A tuning that lasts about a second (2000 runs of 2 s), so that a kill after its first iteration
+# lands mid-tuning: SLOWER's 300 runs can be done by then.
 KILLABLE = ["particles=10", "iterations=200", "duration=2.0"]
 
 
@@ -49,6 +50,18 @@ def _wait_for_holder(root: Path, key: str, timeout: float = 60.0) -> tuple[Path,
                 return d, info
         time.sleep(0.02)
     raise AssertionError(f"no running job under {root} within {timeout} s")
+
+
+def _wait_for_iteration(job_dir: Path, timeout: float = 60.0) -> None:
+    """Until the job in ``job_dir`` has logged its first iteration, which it sends to its
+    worker before it logs it: a fixed wait can end before a loaded machine's first iteration."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with contextlib.suppress(FileNotFoundError):
+            if "iteration 1/" in (job_dir / "job.log").read_text():
+                return
+        time.sleep(0.01)
+    raise AssertionError(f"no iteration logged in {job_dir / 'job.log'} within {timeout} s")
 
 
 def _alive(pid: int) -> bool:
@@ -95,7 +108,7 @@ def test_sigkill_of_a_job_loses_that_job_only(tmp_path, retries):
     root = tmp_path / "outputs" / "kill"
     try:
         victim, info = _wait_for_holder(root, "job_pid")
-        time.sleep(0.3)  # mid-tuning
+        _wait_for_iteration(victim)  # mid-tuning
         os.kill(info["job_pid"], signal.SIGKILL)
         out, err = proc.communicate(timeout=180)
     finally:

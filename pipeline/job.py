@@ -545,6 +545,7 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
           job_dir: Path, done: _Progress, clock: Stopwatch, base: Mapping[str, Any],
           finish: Finisher) -> dict[str, Any]:
     algo, iterations = cfg.algo.name, int(cfg.iterations)
+    population = bool(cfg.record_population)  # read once, not at each iteration
     options = algo_options(cfg)
     if cfg.objective == "nominal":
         def objective(gains: np.ndarray) -> np.ndarray:
@@ -555,11 +556,12 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
     else:
         # the same plants for every controller, algorithm and seed (common random numbers)
         members = build_ensemble(cfg.ensemble, "ensemble").draw(scenario.plant, scenario.disturbance)
+        how, level = str(cfg.objective), float(cfg.cvar_level)
 
         def objective(gains: np.ndarray) -> np.ndarray:
             with clock.section("simulation"):
                 batch = eha.sse_ensemble(scenario, controller, gains, members)
-            cost = aggregate(batch.sse, str(cfg.objective), float(cfg.cvar_level))
+            cost = aggregate(batch.sse, how, level)
             done.count(batch.status, cost)
             return cost
 
@@ -576,7 +578,7 @@ def _tune(cfg: DictConfig, scenario: eha.Scenario, controller: eha.SlidingModeCo
         def progress(state) -> None:
             with clock.section("recording"):
                 recorder.log_iteration(state.iteration, state.positions, state.costs, state.best_cost,
-                                       population=bool(cfg.record_population))
+                                       population=population)
             done.iteration(state.nfev, state.best_cost)
             log.info("%s %s iteration %d/%d: best SSE %.6g, diverged so far %d/%d",
                      controller.name, algo, state.iteration, iterations, state.best_cost,

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import copy
-import hashlib
 import importlib
 import os
 import pickle
@@ -50,7 +49,7 @@ from hydra.types import HydraContext, RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from . import worker_job
-from .sweep import Plan, _value_node, split_overrides
+from .sweep import Plan, _value_node, composition_file, composition_key, split_overrides
 
 _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
 #: The launcher whose workers get a :class:`SweepConfigLoader` (Hydra's registry name).
@@ -144,10 +143,11 @@ class SweepConfigLoader(ConfigLoaderImpl):
     unpickle it.
 
     The workers of a launch on one machine also share their compositions through the folder
-    ``shared``: a worker that needs a set of group choices another worker composed first
-    unpickles that one (2 ms instead of 0.2 s). The workers of a sweep move from one set to the
-    next at about the same time, so most sets are then composed once on the machine, not once
-    in each worker.
+    ``shared``: a worker that needs a set of group choices the planner or another worker
+    composed first unpickles that one (2 ms instead of 0.15-0.2 s). The planner has composed
+    every set of the sweep's jobs in the same way (:func:`pipeline.sweep.composition_key`), so
+    a worker composes only what the planner's key missed (a group that only ``hydra.searchpath``
+    adds, a composition that pickle cannot name).
 
     Parameters
     ----------
@@ -179,10 +179,10 @@ class SweepConfigLoader(ConfigLoaderImpl):
             return loader
         return cls(loader.config_search_path, launch=uuid.uuid4().hex, shared=shared)
 
-    def _shared_path(self, key: tuple[Any, ...]) -> Path | None:
+    def _shared_path(self, key: tuple[str, tuple[str, ...]]) -> Path | None:
         if self.shared is None:
             return None
-        return Path(self.shared) / f"{hashlib.sha256(repr(key).encode()).hexdigest()}.pickle"
+        return Path(self.shared) / composition_file(self.config_search_path, key)
 
     def _composed(self, key: tuple[Any, ...]) -> _Composition:
         """The composition of ``key`` (config name, overrides composed): the one another
@@ -229,7 +229,7 @@ class SweepConfigLoader(ConfigLoaderImpl):
             cache.repositories[where] = self._parse_overrides_and_create_caching_repo(
                 config_name, [o.input_line for o in of_hydra])[1]
         composed, values = split_overrides(parsed, is_group=cache.repositories[where].group_exists)
-        key = (config_name, tuple(o.input_line for o in composed))
+        key = composition_key(config_name, composed)
         if key not in cache.composed:
             cache.composed[key] = self._composed(key)
         composition = cache.composed[key]
@@ -494,17 +494,18 @@ def planned_sweep(plan: Plan) -> Iterator[None]:
     sweeper.get_job_batch = pending_batch
     sweeper.validate_batch_is_legal = validated_by_the_plan
     try:
-        with _sweep_config_loader():
+        with _sweep_config_loader(plan.compositions):
             yield
     finally:
         sweeper.get_job_batch, sweeper.validate_batch_is_legal = get_job_batch, validate
 
 
 @contextlib.contextmanager
-def _sweep_config_loader() -> Iterator[None]:
+def _sweep_config_loader(compositions: Mapping[str, bytes] | None = None) -> Iterator[None]:
     """Within the block, the workers of Hydra's joblib launcher compose their jobs' configs
     with a :class:`SweepConfigLoader` (the launcher hands its context's loader to each job),
-    and run each job with :func:`pipeline.worker_job.execute_job`."""
+    and run each job with :func:`pipeline.worker_job.execute_job`; they start with the
+    planner's ``compositions`` (:attr:`pipeline.sweep.Plan.compositions`)."""
     launcher = Plugins.instance().class_name_to_class.get(JOBLIB_LAUNCHER)
     if launcher is None:  # the plugin is not installed
         yield
@@ -513,6 +514,9 @@ def _sweep_config_loader() -> Iterator[None]:
 
     # the workers' shared compositions (mode 0700: only this user's processes write there)
     shared = tempfile.TemporaryDirectory(prefix="eha-compositions-", ignore_cleanup_errors=True)
+    for name, pickled in (compositions or {}).items():
+        with contextlib.suppress(OSError):  # an optimisation: a worker composes what is not there
+            (Path(shared.name) / name).write_bytes(pickled)
 
     def setup_with_sweep_loader(self: Any, *, hydra_context: HydraContext, task_function: Any,
                                 config: DictConfig) -> None:

@@ -8,14 +8,16 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
 import importlib.util
 import json
 import os
+import pickle
 import re
 import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 from hydra import compose, initialize_config_dir
@@ -63,10 +65,28 @@ class Plan:
     lock_wait: float = 0.0  # runner.lock_wait, s
     retries: int = 1  # runner.retries: relaunches after a worker process died
     disk_bytes: int = 0  # the most one job writes (estimated), bytes
+    #: The planner's compositions of the jobs' group choices, pickled, by their file name in a
+    #: launch's shared folder (:func:`composition_file`): the workers take them from there.
+    compositions: Mapping[str, bytes] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def skipped(self) -> int:
         return sum(job.up_to_date for job in self.jobs)
+
+
+def composition_key(config_name: str, composed: Sequence[Override]) -> tuple[str, tuple[str, ...]]:
+    """The key a sweep's worker keeps a composition by (:class:`pipeline.launch.SweepConfigLoader`):
+    the config name and the job's overrides that Hydra has to compose (:func:`split_overrides`:
+    the launch's ``hydra.overrides.hydra``, then the job's group choices, additions, deletions)."""
+    return config_name, tuple(o.input_line for o in composed)
+
+
+def composition_file(search_path: Any, key: tuple[str, tuple[str, ...]]) -> str:
+    """The file name of ``key``'s composition (:func:`composition_key`) on Hydra's config
+    search path ``search_path`` in a launch's shared folder: the same composition of the same
+    configs, wherever it was made."""
+    where = tuple((element.provider, element.path) for element in search_path.get_path())
+    return f"{hashlib.sha256(repr((where, key)).encode()).hexdigest()}.pickle"
 
 
 def _compose(config_name: str, overrides: list[str]):
@@ -162,14 +182,22 @@ class Compositions:
     7 ms, which the planner of a 1500-job sweep would pay 1500 times. Only values that replace
     a leaf are put back this way; a job with another value (a dict, a list, a new key) gets
     a copy. The composition holds only the part of the hydra node that the planner reads
-    (:data:`PLANNED_HYDRA_KEYS`), with the job's own ``hydra.job.override_dirname``.
+    (:data:`PLANNED_HYDRA_KEYS`), with the job's own ``hydra.job.override_dirname``; the whole
+    composition is kept pickled (:attr:`shared`), for the launch's workers, which would compose
+    the same group choices again otherwise.
     """
 
-    def __init__(self, config_name: str) -> None:
+    def __init__(self, config_name: str, launch: Sequence[str] | None = None, added: Sequence[str] = ()) -> None:
         self.config_name = config_name
         self._parsed: dict[str, Override] = {}
-        self._composed: dict[tuple[str, ...], DictConfig] = {}
+        self._composed: dict[tuple[str, tuple[str, ...]], DictConfig] = {}
         self._parser = OverridesParser.create()
+        #: A sweep's overrides of Hydra's own config, as typed, and those Hydra's app adds: its
+        #: jobs' ``hydra.overrides.hydra``; None: the compositions are not kept for the workers.
+        self._launch = None if launch is None else self.parse(list(launch))
+        self._added = self.parse(list(added))
+        #: Each whole composition, pickled, by its file name for the workers (:attr:`Plan.compositions`).
+        self.shared: dict[str, bytes] = {}
 
     def parse(self, overrides: list[str]) -> list[Override]:
         """Hydra's parse of the overrides, each string parsed once (a sweep's jobs repeat them)."""
@@ -183,10 +211,23 @@ class Compositions:
         """The composed config of a job with these overrides, valid within the block only."""
         parsed = self.parse(overrides)
         composed, values = split_overrides(parsed)
-        groups = tuple(o.input_line for o in composed)
-        if groups not in self._composed:
-            self._composed[groups] = _planned_copy(_compose(self.config_name, list(groups)))
-        cfg = self._composed[groups]
+        # as a worker composes it, where the job's overrides of Hydra's config are the launch's:
+        # those as typed (not as the sweeper writes them out again) and Hydra's additions first
+        hydras = [o for o in composed if o.is_hydra_override()]
+        shared = self._launch is not None and ([o.get_key_element() for o in hydras]
+                                               == [o.get_key_element() for o in self._launch])
+        if shared:
+            composed = [*self._launch, *self._added, *(o for o in composed if not o.is_hydra_override())]
+        key = composition_key(self.config_name, composed)
+        if key not in self._composed:
+            whole = _compose(self.config_name, list(key[1]))
+            if shared:
+                with contextlib.suppress(pickle.PicklingError, TypeError, AttributeError):
+                    search_path = GlobalHydra.instance().config_loader().config_search_path
+                    self.shared[composition_file(search_path, key)] = pickle.dumps(
+                        whole, protocol=pickle.HIGHEST_PROTOCOL)
+            self._composed[key] = _planned_copy(whole)
+        cfg = self._composed[key]
         leaves = [_value_node(cfg, o.get_key_element()) for o in values]
         if any(leaf is None for leaf in leaves):
             cfg, leaves = copy.deepcopy(cfg), []  # cannot be put back leaf by leaf
@@ -240,14 +281,15 @@ def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], N
     """
     register_schemas()
     config_name = "evaluate" if command == "evaluate" else "config"
-    multirun = any(a in ("-m", "--multirun") for a in args)
+    flag = any(a in ("-m", "--multirun") for a in args)
     overrides = [a for a in args if not a.startswith("-")]
     try:
         parsed = OverridesParser.create().parse_overrides(overrides)
         fixed = [o.input_line for o in parsed if not o.is_sweep_override()]
         current = fixed
         base = _compose(config_name, fixed)
-        multirun = multirun or str(base.hydra.mode) == "RunMode.MULTIRUN"
+        preset_multirun = str(base.hydra.mode) == "RunMode.MULTIRUN"
+        multirun = flag or preset_multirun
         _check_launcher(base)
         if not multirun and len(fixed) != len(overrides):
             raise PlanError("sweep values (a,b or range()) need -m: python -m pipeline run -m ...")
@@ -255,7 +297,12 @@ def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], N
         sweep_params = OmegaConf.to_container(params, resolve=False) if params else {}
         preset = [f"{k}={v}" for k, v in sweep_params.items()] if multirun else []
         jobs = []
-        compositions = Compositions(config_name)
+        # a sweep's own overrides of Hydra's config, and hydra.mode=MULTIRUN, which Hydra's app
+        # adds for -m where the config does not set it; not if the sweep varies one of them
+        launch = [o.input_line for o in parsed if o.is_hydra_override()]
+        hydra_swept = any(o.is_hydra_override() and o.is_sweep_override() for o in parsed)
+        compositions = Compositions(config_name, launch if multirun and not hydra_swept else None,
+                                    added=["hydra.mode=MULTIRUN"] if flag and not preset_multirun else [])
         combos = _expand(preset + overrides) if multirun else [overrides]
         disk = 0
         for combo in combos:
@@ -279,7 +326,7 @@ def plan(command: str, args: list[str], *, on_launcher: Callable[[DictConfig], N
     root = Path(str(base.hydra.sweep.dir)) if multirun else jobs[0].job_dir.parent
     runner = base.get("runner") or {}
     p = Plan(command, multirun, tuple(jobs), root, float(runner.get("lock_wait", 0.0)),
-             int(runner.get("retries", 1)), disk)
+             int(runner.get("retries", 1)), disk, compositions.shared if multirun else {})
     return inspect(p) if command == "run" else p
 
 

@@ -379,3 +379,41 @@ def test_the_workers_share_compositions_in_a_private_folder_for_the_launch_only(
         assert shared.stat().st_mode & 0o777 == 0o700
         (shared / "a.pickle").write_bytes(b"a composition")
     assert not shared.exists()
+
+
+_COUNTED_SWEEP = """
+import sys
+from pipeline import __main__ as cli, launch
+
+composed = []
+load_configuration = launch.SweepConfigLoader.load_configuration
+
+
+def counted(self, *args, **kwargs):
+    composed.append(kwargs.get("overrides"))
+    return load_configuration(self, *args, **kwargs)
+
+
+launch.SweepConfigLoader.load_configuration = counted
+status = cli.main(["run", "-m", *sys.argv[1:]])
+print("composed", status, len(composed))
+"""
+
+
+SHARED_SWEEPS = [
+    # -m alone: Hydra's app adds hydra.mode=MULTIRUN to the jobs' overrides
+    ["controller=csmc,msmc", "algo=pso,gsa"],
+    # a preset's hydra.mode, Hydra's own overrides on the command line and from -v
+    ["experiment=grid", "controller=csmc,msmc", "algo=pso", "seed=0,1", "hydra.job.chdir=false", "-v"],
+]
+
+
+@pytest.mark.parametrize("args", SHARED_SWEEPS, ids=[" ".join(a) for a in SHARED_SWEEPS])
+def test_the_workers_start_from_the_planners_compositions(tmp_path, args):
+    # one worker, in this process (joblib's n_jobs=1): what it composes is counted here
+    sweep_args = [*args, *TINY, "name=shared", "hydra.launcher.n_jobs=1"]
+    out = subprocess.run([sys.executable, "-c", _COUNTED_SWEEP, *sweep_args], cwd=tmp_path, capture_output=True,
+                         text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-3:] == ["composed", "0", "0"]  # 4 jobs, none composed again
+    assert len(list((tmp_path / "outputs" / "shared").glob("*/result.json"))) == 4

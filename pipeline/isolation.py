@@ -9,9 +9,12 @@ next job. :func:`run_forked` forks a child for one work; :func:`run_reused` keep
 for the next works (what the libraries set up on first use is then set up once, not in every
 job), and replaces it when it is gone or a work failed.
 
-The child reports progress to the parent over a pipe (one JSON object per line), so what a
-killed job had done (evaluations, history so far) is known without writing to disk. A child
-ends when its parent ends (``PR_SET_PDEATHSIG`` where Linux offers it, and a watchdog thread).
+The child reports to the parent over a pipe (one JSON object per line), so what a killed job
+had done (evaluations, history so far) is known without writing to disk. A reused child puts
+its progress (the messages of kind ``progress``, each of which says all that was done so far)
+into memory it shares with the parent instead (:class:`_ProgressSlot`): a line on the pipe woke
+the parent at every optimiser iteration, 0.1 ms of a job's time each. A child ends when its
+parent ends (``PR_SET_PDEATHSIG`` where Linux offers it, and a watchdog thread).
 """
 
 from __future__ import annotations
@@ -19,10 +22,12 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import json
+import mmap
 import os
 import pickle
 import signal
 import socket
+import struct
 import sys
 import threading
 import time
@@ -149,6 +154,57 @@ def _exit_with(child: Callable[[], int]) -> NoReturn:
         os._exit(status)
 
 
+#: The kind of message of which only the last counts: a child's progress so far.
+PROGRESS = "progress"
+
+
+class _ProgressSlot:
+    """The last ``progress`` message of a reused child's work, in memory the child shares with
+    its parent: the child writes each one there (no system call, no parent to wake), and the
+    parent reads the last one once the work has ended, or the child with it.
+
+    Two halves, each message into the one the header does not name, and then the header
+    (its half and length, one 8-byte word) to it: a child killed while it writes leaves the
+    header on the message before, whole. A message too large for a half goes on the pipe.
+    """
+
+    HALF = 1 << 20  # bytes: a history of about 40,000 iterations
+
+    def __init__(self) -> None:
+        self._memory = mmap.mmap(-1, 8 + 2 * self.HALF)  # anonymous and shared with a fork
+
+    def clear(self) -> None:
+        struct.pack_into("<Q", self._memory, 0, 0)
+
+    def put(self, message: dict[str, Any]) -> bool:
+        """Write ``message`` as the last one; False if it does not fit."""
+        data = json.dumps(message, allow_nan=False).encode()
+        if len(data) > self.HALF:
+            self.clear()  # the pipe has the newer one
+            return False
+        (header,) = struct.unpack_from("<Q", self._memory, 0)
+        half = 1 - (header & 1) if header else 0
+        start = 8 + half * self.HALF
+        self._memory[start:start + len(data)] = data
+        struct.pack_into("<Q", self._memory, 0, (len(data) << 1) | half)
+        return True
+
+    def last(self) -> dict[str, Any] | None:
+        """The last message written since :meth:`clear`, if any."""
+        (header,) = struct.unpack_from("<Q", self._memory, 0)
+        if not header:
+            return None
+        start = 8 + (header & 1) * self.HALF
+        try:
+            return json.loads(self._memory[start:start + (header >> 1)])
+        except ValueError:
+            return None
+
+    def close(self) -> None:
+        with contextlib.suppress(BufferError):
+            self._memory.close()
+
+
 def _line_sender(fd: int) -> Callable[[dict[str, Any]], None]:
     """``send(message)``: one JSON object a line on the pipe ``fd``, each line written at once."""
     writer = os.fdopen(fd, "w", buffering=1, encoding="utf-8")
@@ -256,6 +312,7 @@ class _ReusedChild:
 
     def __init__(self, generation: Any) -> None:
         self.generation, self.works, self.parent = generation, 0, os.getpid()
+        self.progress = _ProgressSlot()
         request_r, request_w = os.pipe()
         response_r, response_w = os.pipe()
         self.pid = os.fork()
@@ -264,7 +321,7 @@ class _ReusedChild:
                 os.close(request_w)
                 os.close(response_r)
                 _die_with_parent(self.parent)
-                return _serve(request_r, response_w)
+                return _serve(request_r, response_w, self.progress)
 
             _exit_with(child)
         os.close(request_r)
@@ -284,13 +341,23 @@ class _ReusedChild:
             with contextlib.suppress(OSError):
                 f.close()
         _end(self.pid, first=None)
+        self.progress.close()
+
+    def messages_with_progress(self, messages: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """A work's ``messages`` from the pipe, and its last progress from the shared slot."""
+        last = self.progress.last()
+        return messages if last is None else [*messages, last]
 
 
-def _serve(request_fd: int, response_fd: int) -> int:
+def _serve(request_fd: int, response_fd: int, progress: _ProgressSlot) -> int:
     """The reused child's loop: run each work sent, until the parent closes the requests.
     Returns the exit status."""
     requests = os.fdopen(request_fd, "rb")
-    send = _line_sender(response_fd)
+    line = _line_sender(response_fd)
+
+    def send(message: dict[str, Any]) -> None:
+        if message.get("kind") != PROGRESS or not progress.put(message):
+            line(message)
     while True:
         try:
             header = requests.read(8)
@@ -304,6 +371,7 @@ def _serve(request_fd: int, response_fd: int) -> int:
             os.environ.update(environ)
         if os.getcwd() != cwd:
             os.chdir(cwd)
+        progress.clear()
         send({"kind": _START})
         _reset_peak_memory()
         status = _status_of(lambda: work(send))
@@ -383,6 +451,7 @@ def run_reused(work: Callable[[Callable[[dict[str, Any]], None]], int],
                 continue  # a line cut short by the child's death
             if message.get("kind") == _END:
                 status = int(message["status"])
+                messages = child.messages_with_progress(messages)
                 if status != 0:  # the child ends with it
                     _reused = None
                     child.close()
@@ -390,6 +459,8 @@ def run_reused(work: Callable[[Callable[[dict[str, Any]], None]], int],
             messages.append(message)
         _reused = None
         _, status, usage = os.wait4(child.pid, 0)
+        messages = child.messages_with_progress(messages)
+        child.progress.close()
     except BaseException:
         _reused = None
         _end(child.pid)

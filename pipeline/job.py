@@ -282,7 +282,7 @@ def _run_attempts(cfg: DictConfig, job_dir: Path, digest: str, config: dict[str,
         # the worker holds kernels the child was forked without
         outcome = isolation.run(work, isolate=isolate, reuse=True, generation=frozenset(_warm),
                                 on_start=lambda pid: lock.describe(job_pid=pid))
-        last = outcome.last("progress") or {}
+        last = outcome.last(isolation.PROGRESS) or {}
         _raise_fatal(outcome, job_dir, "job interrupted:")
         if outcome.exit_code == 0:
             result = load_result(job_dir / "result.json")
@@ -375,7 +375,7 @@ class _Progress:
     def iteration(self, nfev: int, best: float) -> None:
         self.nfev = nfev
         self.history.append(float(best))
-        self.send({"kind": "progress", **self.record()})
+        self.send({"kind": isolation.PROGRESS, **self.record()})
 
     def record(self) -> dict[str, Any]:
         return {"nfev": self.nfev, "diverged": self.diverged, "solver_status": self.solver_status,

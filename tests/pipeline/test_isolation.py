@@ -72,6 +72,47 @@ def test_a_signal_ends_that_work_only_and_the_next_work_gets_a_new_child():
     assert after.exit_code == 0 and _pid(after) != before
 
 
+def test_a_works_progress_reaches_the_parent_as_its_last_message_only():
+    def progressing(send) -> int:
+        for nfev in range(1, 101):
+            send({"kind": "progress", "nfev": nfev})
+        return _whoami(send)
+
+    outcome = isolation.run_reused(progressing)
+    # the child's pipe carried its other message; the progress is the last one, from the slot
+    assert [m["kind"] for m in outcome.messages] == ["me", "progress"]
+    assert outcome.last("progress") == {"kind": "progress", "nfev": 100}
+    following = isolation.run_reused(_whoami)  # the same child: the next work's progress is its own
+    assert _pid(following) == _pid(outcome) and following.last("progress") is None
+
+
+def test_a_progress_too_large_for_the_slot_goes_on_the_pipe(monkeypatch):
+    monkeypatch.setattr(isolation._ProgressSlot, "HALF", 64)
+
+    def growing(send) -> int:
+        send({"kind": "progress", "history": [1.0]})
+        send({"kind": "progress", "history": [2.0] * 40})
+        return 0
+
+    outcome = isolation.run_reused(growing, generation="a child with a small slot")
+    assert outcome.last("progress") == {"kind": "progress", "history": [2.0] * 40}
+
+
+def test_a_progress_cut_short_leaves_the_one_before_it():
+    slot = isolation._ProgressSlot()
+    assert slot.last() is None
+    slot.put({"nfev": 1})
+    # a child killed while it wrote the next one: the other half written, the header not moved
+    slot._memory[8 + slot.HALF:8 + slot.HALF + 9] = b'{"nfev": '
+    assert slot.last() == {"nfev": 1}
+    slot.put({"nfev": 2})
+    slot.put({"nfev": 3})
+    assert slot.last() == {"nfev": 3}
+    slot.clear()
+    assert slot.last() is None
+    slot.close()
+
+
 @pytest.mark.parametrize("work, status", [(lambda send: 3, 3), (lambda send: 1 / 0, 1)],
                          ids=["a status", "an exception"])
 def test_a_failing_work_ends_its_child_with_its_status(work, status):

@@ -64,7 +64,9 @@ class RecordJobConfig(Callback):
 
         out = Path(str(config.hydra.runtime.output_dir))
         evaluating = config.get("gains") is not None
-        if not evaluating and not config.get("force") and is_up_to_date(out, config_hash(config)):
+        # the hash (1 ms) only where there is a result it could be up to date with
+        if (not evaluating and not config.get("force") and (out / "result.json").is_file()
+                and is_up_to_date(out, config_hash(config))):
             return
         # The files of Hydra's run_job (its deep copy of the job's keys, the Hydra config, the
         # task's overrides), from one container of the config: the same YAML, without copying

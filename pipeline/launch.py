@@ -48,7 +48,7 @@ from hydra.core.singleton import Singleton
 from hydra.types import HydraContext, RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from . import worker_job
+from . import callbacks, worker_job
 from .sweep import Plan, _value_node, composition_file, composition_key, split_overrides
 
 _BASIC_SWEEPER = f"{BasicSweeper.__module__}.{BasicSweeper.__name__}"
@@ -238,6 +238,8 @@ class SweepConfigLoader(ConfigLoaderImpl):
         # the task's config, if the job asks for it, from the composition's: what the lines
         # below change is all in the hydra node, which the task's config leaves out
         worker_job.offer_task_config(cfg, lambda: composition.task_copy(cfg, values))
+        # ... and its record, the hydra keys its launch does not write from the composition's
+        callbacks.offer_record(cfg, composition=(self.launch, key))
         # what Hydra's composition records of the overrides: all of them, in their order, after
         # what the config itself has there
         for name, own in (("hydra", of_hydra), ("task", of_task)):

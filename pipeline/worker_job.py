@@ -42,6 +42,8 @@ from hydra.types import HydraContext, TaskFunction
 from joblib.externals import cloudpickle
 from omegaconf import DictConfig, OmegaConf, flag_override, open_dict, read_write
 
+from . import callbacks as job_records
+
 JOB_DIR_KEY, JOB_SUBDIR_KEY = "hydra.sweep.dir", "hydra.sweep.subdir"
 
 
@@ -150,6 +152,7 @@ def _run_job(hydra_context: HydraContext, config: DictConfig, task_function: Tas
     ret = JobReturn()
     task_cfg = task_config(config)
     ret.cfg = task_cfg
+    job_records.offer_record(config, task=task_cfg)  # its config.yaml is of the task config
     # the Hydra config itself, not a copy: nothing changes it once the job has it (the
     # next job's set_config makes a new one)
     ret.hydra_cfg = hydra_config.cfg

@@ -335,3 +335,31 @@ def test_a_sweeps_hydra_records_are_those_of_hydras_own_composition(tmp_path):
             assert result["config_hash"] == config_hash(cfg)
     finally:
         GlobalHydra.instance().clear()
+
+
+def test_the_records_of_one_compositions_jobs_are_each_their_own(tmp_path, monkeypatch):
+    from pipeline import callbacks
+
+    register_schemas()
+    monkeypatch.setenv("EHA_SWEEP_PID", "12345")
+    try:
+        # three jobs of one composition and one of another, one after the other in a worker
+        hydras, master, jobs = _master_and_jobs(["experiment=table2", "controller=msmc", "algo=pso,gsa",
+                                                 "budget=i5_t10", "seed=0,1,2", "hydra.verbose=true"])
+        ours = launch.SweepConfigLoader.of(hydras)
+        for idx, overrides in enumerate([*jobs[:3], jobs[3], jobs[2]]):
+            cfg = ours.load_sweep_config(master, list(overrides))
+            _as_launched(cfg, idx)
+            with open_dict(cfg):
+                cfg.hydra.runtime.output_dir = str(tmp_path / f"job{idx}")
+            task = worker_job.task_config(cfg)
+            callbacks.offer_record(cfg, task=task)
+            callbacks.RecordJobConfig().on_job_start(config=cfg)
+            record = tmp_path / f"job{idx}" / ".hydra"
+            assert (record / "hydra.yaml").read_text() == OmegaConf.to_yaml(OmegaConf.masked_copy(cfg, "hydra"))
+            assert (record / "config.yaml").read_text() == OmegaConf.to_yaml(task)
+            assert (record / "overrides.yaml").read_text() == OmegaConf.to_yaml(cfg.hydra.overrides.task)
+        # the composition's shared blocks were written out once and used again
+        assert len({composition for composition, _ in callbacks._composition_text}) == 2
+    finally:
+        GlobalHydra.instance().clear()

@@ -185,8 +185,8 @@ class SweepConfigLoader(ConfigLoaderImpl):
         return Path(self.shared) / composition_file(self.config_search_path, key)
 
     def _composed(self, key: tuple[Any, ...]) -> _Composition:
-        """The composition of ``key`` (config name, overrides composed): the one another
-        worker of the launch shared, or one composed here (and shared)."""
+        """The composition of ``key`` (config name, overrides composed): the one the planner or
+        another worker of the launch shared, or one composed here (and shared)."""
         path = self._shared_path(key)
         if path is not None:
             with contextlib.suppress(Exception):  # none there yet, or not one this worker can use
